@@ -1,0 +1,480 @@
+"""Convex cells of the free space: auto decomposition, goal split, landmarks, neighbours, corners.
+
+Cells are tuples of ``(east, north)`` vertices. The auto decomposition is shapely's constrained
+Delaunay triangulation, merged greedily into convex cells (Hertel-Mehlhorn, longest diagonal
+first), cells larger than ``max_cell_size`` (their diameter) cut on a grid aligned with their
+minimum rotated rectangle, and T-junctions repaired so that neighbours share whole edges.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon as ShPolygon
+
+from .errors import MissionError
+from .mapcheck import free_space, tolerances
+from .mission import Goal, Mission, Point, Polygon, landmarks
+
+#: Largest angle at the goal (radians) of a piece made by the goal split; strictly < pi keeps the
+#: goal an equilibrium (paper, Proposition 3: the cone at the goal must be proper).
+MAX_GOAL_WEDGE = math.radians(170.0)
+_COLLINEAR = 1e-9  # |sin| of a turn below which three points count as collinear
+
+
+@dataclass(frozen=True, slots=True)
+class Decomposition:
+    """Cells ready for routing and the LP.
+
+    ``cells[i]`` is counter-clockwise; face ``j`` runs from vertex ``j`` to ``j+1``.
+    ``landmark_ids[i][j]`` is the landmark at vertex ``j`` of cell ``i``; ``neighbors[i][j]`` the
+    cell across face ``j`` (None on a wall); ``corners[i]`` the reflex free-space corners the cell
+    touches at a vertex alone, as ``(vertex index, unit bisector into the free space)``.
+    """
+
+    cells: tuple[Polygon, ...]
+    landmarks: tuple[Point, ...]
+    landmark_ids: tuple[tuple[int, ...], ...]
+    neighbors: tuple[tuple[int | None, ...], ...]
+    corners: tuple[tuple[tuple[int, Point], ...], ...]
+
+
+def decompose(mission: Mission) -> Decomposition:
+    """Cells of a checked mission (explicit or auto), the goal split done, numbered and linked."""
+    tol = tolerances(mission.boundary).length
+    if mission.cells is not None:
+        cells = [tuple(c) for c in mission.cells]
+    else:
+        cells = auto_cells(mission)
+    if isinstance(mission.objective, Goal):
+        cells = split_goal(cells, mission.objective.point, tol)
+    return build(cells)
+
+
+def build(cells: Sequence[Polygon]) -> Decomposition:
+    """Number landmarks in the given vertex order, orient counter-clockwise, link neighbours."""
+    points, ids = landmarks(cells)
+    ccw_cells, ccw_ids = [], []
+    for cell, cell_ids in zip(cells, ids):
+        if signed_area(cell) < 0:  # keep vertex 0 first, as shapely's orient() does
+            cell, cell_ids = (cell[0],) + tuple(reversed(cell[1:])), (cell_ids[0],) + tuple(
+                reversed(cell_ids[1:]))
+        ccw_cells.append(tuple(cell))
+        ccw_ids.append(tuple(cell_ids))
+    owner: dict[tuple[int, int], int] = {}
+    for i, cell_ids in enumerate(ccw_ids):
+        for a, b in zip(cell_ids, cell_ids[1:] + cell_ids[:1]):
+            owner[(a, b)] = i
+    neighbors = tuple(tuple(owner.get((b, a)) for a, b in zip(cell_ids, cell_ids[1:] + cell_ids[:1]))
+                      for cell_ids in ccw_ids)
+    corners = _corners(ccw_cells, ccw_ids, neighbors, points)
+    return Decomposition(tuple(ccw_cells), points, tuple(ccw_ids), neighbors, corners)
+
+
+# --- auto decomposition ---------------------------------------------------------------------
+
+def auto_cells(mission: Mission) -> list[Polygon]:
+    """Convex cells tiling the free space of a mission with ``cells: auto``.
+
+    A conforming Delaunay triangulation of the walls' vertices, the goal and (with
+    ``max_cell_size``) wall subdivisions and an interior lattice, merged greedily into convex
+    cells (Hertel-Mehlhorn, longest shared edge first) within ``max_cell_size``.
+    """
+    free = free_space(mission)
+    tol = tolerances(mission.boundary).length
+    limit = mission.max_cell_size
+    goal = mission.objective.point if isinstance(mission.objective, Goal) else None
+    pool = _VertexPool()
+    cells = [pool.cycle(t) for t in conforming_triangles(free, limit, goal, tol)]
+    keep = frozenset({pool.index[goal]} if goal is not None else ())
+    cells = _merge(cells, pool, limit, keep)
+    return [tuple(pool.points[k] for k in cell)
+            for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
+
+
+def conforming_triangles(free: ShPolygon, limit: float | None, goal: Point | None,
+                         tol: float) -> list[list[Point]]:
+    """Delaunay triangles of the free space whose edges include every wall (Steiner points added).
+
+    Walls are cut into pieces of at most ``limit / 2`` and an interior lattice of that spacing is
+    added when ``limit`` is given; a wall piece missing from the triangulation is halved until it
+    appears (segment recovery, as in Ruppert's refinement).
+    """
+    from scipy.spatial import Delaunay
+
+    step = limit / 2 if limit is not None else math.inf
+    walls = _wall_pieces(free, step, goal, tol)
+    pts = {p for seg in walls for p in seg}
+    if goal is not None:
+        pts.add(goal)
+    if limit is not None:
+        pts |= _lattice(free, step)
+    for _ in range(64):
+        coords = np.array(sorted(pts))
+        tri = Delaunay(coords)
+        edges = set()
+        for a, b, c in tri.simplices.tolist():
+            edges.update({(a, b), (b, a), (b, c), (c, b), (c, a), (a, c)})
+        index = {tuple(p): k for k, p in enumerate(coords.tolist())}
+        missing = [seg for seg in walls if (index[seg[0]], index[seg[1]]) not in edges]
+        if not missing:
+            break
+        for seg in missing:
+            walls.remove(seg)
+            m = ((seg[0][0] + seg[1][0]) / 2, (seg[0][1] + seg[1][1]) / 2)
+            walls.extend([(seg[0], m), (m, seg[1])])
+            pts.add(m)
+    else:
+        raise MissionError("", "map", "could not triangulate the free space (walls too close "
+                           "to each other for their length); simplify the map or give cells")
+    out = []
+    for a, b, c in tri.simplices.tolist():
+        ring = [tuple(coords[a]), tuple(coords[b]), tuple(coords[c])]
+        cx, cy = (sum(p[0] for p in ring) / 3, sum(p[1] for p in ring) / 3)
+        if abs(signed_area(ring)) > tol * tol and shapely.contains_xy(free, cx, cy):
+            out.append([(float(x), float(y)) for x, y in ring])
+    return out
+
+
+def _wall_pieces(free: ShPolygon, step: float, goal: Point | None,
+                 tol: float) -> list[tuple[Point, Point]]:
+    """Every wall edge, cut into equal pieces of at most ``step`` (and at the goal, on a wall)."""
+    pieces = []
+    for ring in [free.exterior, *free.interiors]:
+        coords = [(float(x), float(y)) for x, y in ring.coords]
+        for a, b in zip(coords, coords[1:]):
+            stops = [a, b]
+            if goal is not None and _on_segment(goal, a, b, tol):
+                stops = [a, goal, b]
+            for p, q in zip(stops, stops[1:]):
+                length = math.dist(p, q)
+                n = max(1, math.ceil(length / step - 1e-9)) if math.isfinite(step) else 1
+                ends = [p] + [(p[0] + (q[0] - p[0]) * k / n, p[1] + (q[1] - p[1]) * k / n)
+                              for k in range(1, n)] + [q]
+                pieces.extend(zip(ends, ends[1:]))
+    return pieces
+
+
+def _lattice(free: ShPolygon, step: float) -> set[Point]:
+    """Interior points on a triangular lattice of spacing ``step``, kept a third of it off walls."""
+    x0, y0, x1, y1 = free.bounds
+    rows = np.arange(y0 + step / 2, y1, step * math.sqrt(3) / 2)
+    pts = []
+    for r, y in enumerate(rows):
+        xs = np.arange(x0 + (step / 2 if r % 2 else step), x1, step)
+        pts.append(np.stack([xs, np.full(len(xs), y)], axis=1))
+    if not pts:
+        return set()
+    grid = np.vstack(pts)
+    inside = shapely.contains_xy(free, grid[:, 0], grid[:, 1])
+    grid = grid[inside]
+    far = shapely.distance(free.boundary, shapely.points(grid)) >= step / 3
+    return {(float(x), float(y)) for x, y in grid[far]}
+
+
+class _VertexPool:
+    """Vertices shared by index, so that neighbouring cells hold identical coordinates."""
+
+    def __init__(self) -> None:
+        self.points: list[Point] = []
+        self.index: dict[Point, int] = {}
+
+    def add(self, p: Point) -> int:
+        key = (float(p[0]), float(p[1]))
+        if key not in self.index:
+            self.index[key] = len(self.points)
+            self.points.append(key)
+        return self.index[key]
+
+    def cycle(self, ring: Sequence[Point]) -> list[int]:
+        ids = [self.add(p) for p in ring]
+        if signed_area([self.points[k] for k in ids]) < 0:
+            ids.reverse()
+        return ids
+
+
+def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
+           keep: frozenset[int] = frozenset()) -> list[list[int]]:
+    """Hertel-Mehlhorn: drop shared edges, longest first, while the union stays convex.
+
+    The union must turn strictly at every vertex another cell also uses: a straight vertex there
+    would put a face in line with a neighbour's face, and when either is an exit face the exit
+    line's own barrier forbids crossing it (S_l = 0, or infeasible with a clearance). A vertex in
+    ``keep`` (the goal) never joins two of its cells.
+    """
+    pts = pool.points
+    alive: dict[int, list[int]] = dict(enumerate(cells))
+    owner: dict[tuple[int, int], int] = {}
+    users: dict[int, set[int]] = {}
+    for c, cyc in alive.items():
+        for a, b in zip(cyc, cyc[1:] + cyc[:1]):
+            owner[(a, b)] = c
+            users.setdefault(a, set()).add(c)
+    diagonals = sorted({(min(a, b), max(a, b)) for (a, b) in owner if (b, a) in owner},
+                       key=lambda e: (-math.dist(pts[e[0]], pts[e[1]]), e))
+    for a, b in diagonals:
+        p, q = owner.get((a, b)), owner.get((b, a))
+        if p is None or q is None or p == q:
+            continue
+        if keep and keep & set(alive[p]) & set(alive[q]):
+            continue
+        merged = _join(alive[p], alive[q], a, b)
+        if merged is None:
+            continue
+        shared = {v for v in (a, b) if users[v] - {p, q}}
+        if not _convex_at(merged, pts, (a, b), strict=shared):
+            continue
+        if limit is not None and diameter([pts[k] for k in merged]) > limit:
+            continue
+        for cyc in (alive[p], alive[q]):
+            for u, v in zip(cyc, cyc[1:] + cyc[:1]):
+                owner.pop((u, v), None)
+                users[u].discard(p if cyc is alive[p] else q)
+        del alive[q]
+        alive[p] = merged
+        for u, v in zip(merged, merged[1:] + merged[:1]):
+            owner[(u, v)] = p
+            users[u].add(p)
+    return list(alive.values())
+
+
+def _join(p: list[int], q: list[int], a: int, b: int) -> list[int] | None:
+    """Union of two ccw cycles sharing the single edge a->b (in p) and b->a (in q)."""
+    i = p.index(a)
+    if p[(i + 1) % len(p)] != b:
+        return None
+    j = q.index(b)
+    if q[(j + 1) % len(q)] != a:
+        return None
+    # walk p from b round to a, then q from a round to b (exclusive of the shared edge)
+    p_walk = [p[(i + 1 + k) % len(p)] for k in range(len(p))]  # b ... a
+    q_walk = [q[(j + 1 + k) % len(q)] for k in range(len(q))]  # a ... b
+    merged = p_walk + q_walk[1:-1]
+    return merged if len(set(merged)) == len(merged) else None
+
+
+def _convex_at(cycle: list[int], pts: list[Point], at: tuple[int, int], *,
+               strict: set[int]) -> bool:
+    """Convex at the vertices ``at``; strictly (no straight angle) at those in ``strict``."""
+    n = len(cycle)
+    for k, v in enumerate(cycle):
+        if v in at:
+            turn = _turn(pts[cycle[k - 1]], pts[v], pts[cycle[(k + 1) % n]])
+            if turn < (_COLLINEAR if v in strict else -_COLLINEAR):
+                return False
+    return True
+
+
+def _turn(u: Point, v: Point, w: Point) -> float:
+    """Sine of the turn at v (positive: left, as a ccw polygon turns)."""
+    ax, ay, bx, by = v[0] - u[0], v[1] - u[1], w[0] - v[0], w[1] - v[1]
+    norm = math.hypot(ax, ay) * math.hypot(bx, by)
+    return (ax * by - ay * bx) / norm if norm > 0 else 0.0
+
+
+def _drop_redundant(cells: list[list[int]], pool: _VertexPool,
+                    keep: frozenset[int]) -> list[list[int]]:
+    """Remove vertices that are straight (180 degrees) in every cell that has them."""
+    pts = pool.points
+    straight_in: dict[int, int] = {}
+    used_in: dict[int, int] = {}
+    for cell in cells:
+        n = len(cell)
+        for k, v in enumerate(cell):
+            used_in[v] = used_in.get(v, 0) + 1
+            if abs(_turn(pts[cell[k - 1]], pts[v], pts[cell[(k + 1) % n]])) <= _COLLINEAR:
+                straight_in[v] = straight_in.get(v, 0) + 1
+    drop = {v for v, count in straight_in.items() if count == used_in[v] and v not in keep}
+    return [[v for v in cell if v not in drop] for cell in cells]
+
+
+def _ordered(cells: list[list[int]], pool: _VertexPool) -> list[list[int]]:
+    """Cells row by row (south to north, then west to east); each starts at its SW-most vertex."""
+    pts = pool.points
+
+    def start(cell: list[int]) -> list[int]:
+        k = min(range(len(cell)), key=lambda i: (pts[cell[i]][1], pts[cell[i]][0]))
+        return cell[k:] + cell[:k]
+
+    def key(cell: list[int]) -> tuple[float, float]:
+        c = centroid([pts[v] for v in cell])
+        return (round(c[1], 6), round(c[0], 6))
+
+    return [start(c) for c in sorted(cells, key=key)]
+
+
+# --- goal split -----------------------------------------------------------------------------
+
+def split_goal(cells: Sequence[Polygon], goal: Point, tol: float) -> list[Polygon]:
+    """Make the goal a vertex of every cell containing it (paper, Section II-E).
+
+    Cells that already have the goal as a vertex are left as they are. A cell holding the goal
+    inside or on an edge is cut by rays from the goal into pieces whose angle at the goal is at
+    most ``MAX_GOAL_WEDGE``; pieces replace the cell in place, each listed from the goal on.
+    """
+    g = (float(goal[0]), float(goal[1]))
+    holders = [i for i, c in enumerate(cells) if _covers(c, g, tol)]
+    if all(g in cells[i] for i in holders):
+        return list(cells)
+    out: list[Polygon] = []
+    for i, cell in enumerate(cells):
+        if i not in holders or g in cell:
+            out.append(cell)
+            continue
+        out.extend(_wedges(_ccw(cell), g, tol))
+    return out
+
+
+def _covers(cell: Polygon, p: Point, tol: float) -> bool:
+    return bool(ShPolygon(cell).distance(shapely.Point(p)) <= tol)
+
+
+def _ccw(cell: Polygon) -> Polygon:
+    return cell if signed_area(cell) > 0 else (cell[0],) + tuple(reversed(cell[1:]))
+
+
+def _wedges(cell: Polygon, g: Point, tol: float) -> list[Polygon]:
+    """Fan a convex ccw cell from g (inside it or on its boundary) into convex wedges at g."""
+    ring = list(cell)
+    n = len(ring)
+    on_edge = next((k for k in range(n) if _on_segment(g, ring[k], ring[(k + 1) % n], tol)), None)
+    if on_edge is not None:  # g on the boundary: the ring starts and ends at g (a 180 degree vertex)
+        ring = ring[on_edge + 1:] + ring[:on_edge + 1]
+        angles = [_angle(g, ring[k], ring[k + 1]) for k in range(len(ring) - 1)]
+        return [(g,) + tuple(ring[a:b + 1]) for a, b in _fan(angles, closed=False)]
+    angles = [_angle(g, ring[k], ring[(k + 1) % n]) for k in range(n)]
+    pieces = []
+    for a, b in _fan(angles, closed=True):
+        pieces.append((g,) + tuple(ring[(a + k) % n] for k in range(b - a + 1)))
+    return pieces
+
+
+def _fan(angles: list[float], *, closed: bool) -> list[tuple[int, int]]:
+    """Group consecutive wedge angles into runs of total at most MAX_GOAL_WEDGE.
+
+    Returns (first, last) vertex positions of each run; for a closed fan, positions may exceed
+    ``len(angles)`` and wrap. Tries every start of a closed fan and keeps the fewest runs, then the
+    smallest largest run.
+    """
+    n = len(angles)
+    starts = range(n) if closed else range(1)
+    best: tuple[int, float, list[tuple[int, int]]] | None = None
+    for s in starts:
+        runs, first, total = [], s, 0.0
+        for k in range(s, s + n):
+            a = angles[k % n]
+            if total > 0 and total + a > MAX_GOAL_WEDGE:
+                runs.append((first, k))
+                first, total = k, 0.0
+            total += a
+        runs.append((first, s + n))
+        widest = max(sum(angles[k % n] for k in range(a, b)) for a, b in runs)
+        if best is None or (len(runs), widest) < (best[0], best[1]):
+            best = (len(runs), widest, runs)
+    assert best is not None
+    return best[2]
+
+
+def _angle(g: Point, p: Point, q: Point) -> float:
+    a = math.atan2(p[1] - g[1], p[0] - g[0])
+    b = math.atan2(q[1] - g[1], q[0] - g[0])
+    return (b - a) % (2 * math.pi)
+
+
+def _on_segment(p: Point, a: Point, b: Point, tol: float) -> bool:
+    return p != a and p != b and bool(
+        shapely.LineString([a, b]).distance(shapely.Point(p)) <= tol)
+
+
+# --- corners --------------------------------------------------------------------------------
+
+def _corners(cells: list[Polygon], ids: list[tuple[int, ...]],
+             neighbors: tuple[tuple[int | None, ...], ...],
+             points: tuple[Point, ...]) -> tuple[tuple[tuple[int, Point], ...], ...]:
+    """Reflex corners of the free space, per cell that touches them at a vertex alone (lp.md)."""
+    angle_sum: dict[int, float] = {}
+    walls: dict[int, list[tuple[float, float]]] = {}
+    for cell, cell_ids, nbrs in zip(cells, ids, neighbors):
+        n = len(cell)
+        for k, v in enumerate(cell_ids):
+            angle_sum[v] = angle_sum.get(v, 0.0) + _interior_angle(cell[k - 1], cell[k],
+                                                                   cell[(k + 1) % n])
+            for face in (k - 1, k):  # the two faces at vertex k
+                if nbrs[face % n] is None:
+                    walls.setdefault(v, []).append(outward_normal(cell, face % n))
+    bisector: dict[int, Point] = {}
+    for v, normals in walls.items():
+        if len(normals) == 2 and angle_sum[v] > math.pi * (1 + 1e-9):
+            mx, my = -(normals[0][0] + normals[1][0]), -(normals[0][1] + normals[1][1])
+            norm = math.hypot(mx, my)
+            if norm > 1e-12:
+                bisector[v] = (mx / norm, my / norm)
+    out = []
+    for cell, cell_ids, nbrs in zip(cells, ids, neighbors):
+        n = len(cell)
+        row = tuple((k, bisector[v]) for k, v in enumerate(cell_ids)
+                    if v in bisector and nbrs[k] is not None and nbrs[(k - 1) % n] is not None)
+        out.append(row)
+    return tuple(out)
+
+
+def _interior_angle(u: Point, v: Point, w: Point) -> float:
+    """Interior angle at v of a ccw convex polygon, in (0, pi]."""
+    a = math.atan2(u[1] - v[1], u[0] - v[0])
+    b = math.atan2(w[1] - v[1], w[0] - v[0])
+    return (a - b) % (2 * math.pi)
+
+
+# --- small helpers --------------------------------------------------------------------------
+
+def outward_normal(cell: Polygon, face: int) -> tuple[float, float]:
+    """Outward unit normal of face ``face`` of a ccw cell."""
+    (x0, y0), (x1, y1) = cell[face], cell[(face + 1) % len(cell)]
+    dx, dy = x1 - x0, y1 - y0
+    norm = math.hypot(dx, dy)
+    return (dy / norm, -dx / norm)
+
+
+def signed_area(poly: Sequence[Point]) -> float:
+    """Shoelace area, positive for counter-clockwise vertices (m^2)."""
+    s = 0.0
+    n = len(poly)
+    for k in range(n):
+        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
+        s += x0 * y1 - x1 * y0
+    return 0.5 * s
+
+
+def centroid(poly: Sequence[Point]) -> Point:
+    """Area centroid of a simple polygon."""
+    a = signed_area(poly)
+    if a == 0:
+        xs, ys = zip(*poly)
+        return (sum(xs) / len(xs), sum(ys) / len(ys))
+    cx = cy = 0.0
+    n = len(poly)
+    for k in range(n):
+        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
+        w = x0 * y1 - x1 * y0
+        cx += (x0 + x1) * w
+        cy += (y0 + y1) * w
+    return (cx / (6 * a), cy / (6 * a))
+
+
+def diameter(poly: Sequence[Point]) -> float:
+    """Largest distance between two vertices (m)."""
+    pts = np.asarray(poly, dtype=float)
+    diff = pts[:, None, :] - pts[None, :, :]
+    return float(np.sqrt((diff ** 2).sum(axis=2)).max())
+
+
+def check_goal_vertex(dec: Decomposition, goal: Point, source: str) -> int:
+    """Landmark id of the goal in a decomposition; raises MissionError if it is not a vertex."""
+    try:
+        return dec.landmarks.index((float(goal[0]), float(goal[1])))
+    except ValueError:
+        raise MissionError(source, "objective.goal", "the goal is not a vertex of any cell after "
+                           "the goal split (internal error; please report)") from None

@@ -1,0 +1,148 @@
+"""A small LP model and one HiGHS call (highspy directly: no per-call modelling overhead).
+
+Solver statuses are translated in one table; a failed solve is reported by status, never printed.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import highspy
+import numpy as np
+
+_STATUS = {
+    highspy.HighsModelStatus.kOptimal: "optimal",
+    highspy.HighsModelStatus.kInfeasible: "infeasible",
+    highspy.HighsModelStatus.kUnboundedOrInfeasible: "infeasible",
+    highspy.HighsModelStatus.kUnbounded: "unbounded",
+    highspy.HighsModelStatus.kTimeLimit: "time limit",
+    highspy.HighsModelStatus.kIterationLimit: "iteration limit",
+}
+_INF = highspy.kHighsInf
+#: Tighter than HiGHS's 1e-7 default, so optima agree to ~1e-9 across implementations.
+FEASIBILITY_TOL = 1e-9
+
+
+@dataclass(slots=True)
+class Lp:
+    """``min cost.x  s.t.  row_lower <= A x <= row_upper, col_lower <= x <= col_upper`` (CSR A)."""
+
+    n_col: int
+    n_row: int
+    start: np.ndarray
+    index: np.ndarray
+    value: np.ndarray
+    cost: np.ndarray
+    col_lower: np.ndarray
+    col_upper: np.ndarray
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    coo: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+    @classmethod
+    def from_coo(cls, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, *, n_row: int,
+                 cost: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
+                 row_lower: np.ndarray, row_upper: np.ndarray) -> Lp:
+        """Build from triplets (duplicates are summed)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        cols = np.asarray(cols, dtype=np.int64)
+        vals = np.asarray(vals, dtype=float)
+        n_col = len(cost)
+        order = np.lexsort((cols, rows))
+        rows, cols, vals = rows[order], cols[order], vals[order]
+        if len(rows):
+            first = np.ones(len(rows), dtype=bool)
+            first[1:] = (rows[1:] != rows[:-1]) | (cols[1:] != cols[:-1])
+            group = np.cumsum(first) - 1
+            vals = np.bincount(group, weights=vals)
+            rows, cols = rows[first], cols[first]
+            nonzero = vals != 0
+            rows, cols, vals = rows[nonzero], cols[nonzero], vals[nonzero]
+        start = np.zeros(n_row + 1, dtype=np.int32)
+        np.cumsum(np.bincount(rows, minlength=n_row), out=start[1:])
+        return cls(n_col, n_row, start, cols.astype(np.int32), vals, np.asarray(cost, float),
+                   np.asarray(col_lower, float), np.asarray(col_upper, float),
+                   np.asarray(row_lower, float), np.asarray(row_upper, float), (rows, cols, vals))
+
+    def extend(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, *, n_col: int,
+               n_row: int, cost: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
+               row_lower: np.ndarray, row_upper: np.ndarray) -> Lp:
+        """A larger LP: these triplets added to this one's matrix, new bounds and cost."""
+        r0, c0, v0 = self.coo
+        return Lp.from_coo(np.concatenate([r0, rows]), np.concatenate([c0, cols]),
+                           np.concatenate([v0, vals]), n_row=n_row, cost=cost,
+                           col_lower=col_lower, col_upper=col_upper, row_lower=row_lower,
+                           row_upper=row_upper)
+
+
+@dataclass(frozen=True, slots=True)
+class LpResult:
+    """Status ("optimal", "infeasible", ...), primal point, objective and HiGHS's own run time."""
+
+    status: str
+    x: np.ndarray
+    objective: float
+    highs_s: float
+
+
+_solver: highspy.Highs | None = None
+
+
+def _highs() -> highspy.Highs:
+    global _solver
+    if _solver is None:
+        with _quiet_stdout():  # HiGHS prints its banner from C++ before options can be set
+            _solver = highspy.Highs()
+        _solver.setOptionValue("output_flag", False)
+        _solver.setOptionValue("primal_feasibility_tolerance", FEASIBILITY_TOL)
+        _solver.setOptionValue("dual_feasibility_tolerance", FEASIBILITY_TOL)
+        _solver.setOptionValue("threads", 1)
+    return _solver
+
+
+def solve(lp: Lp) -> LpResult:
+    """Solve with HiGHS (dual simplex by default). Infinite bounds may be given as numpy inf."""
+    h = _highs()
+    h.clearModel()
+    status = h.passModel(lp.n_col, lp.n_row, len(lp.index), 2, 1, 0.0, lp.cost,
+                         _clip(lp.col_lower), _clip(lp.col_upper), _clip(lp.row_lower),
+                         _clip(lp.row_upper), lp.start[:-1], lp.index, lp.value,
+                         np.zeros(lp.n_col, dtype=np.int32))
+    if status == highspy.HighsStatus.kError:
+        return LpResult("model error", np.zeros(lp.n_col), float("nan"), 0.0)
+    started = time.perf_counter()
+    h.run()
+    elapsed = time.perf_counter() - started
+    model_status = h.getModelStatus()
+    name = _STATUS.get(model_status, h.modelStatusToString(model_status))
+    if name != "optimal":
+        return LpResult(name, np.zeros(lp.n_col), float("nan"), elapsed)
+    x = np.asarray(h.getSolution().col_value, dtype=float)
+    return LpResult(name, x, float(h.getInfo().objective_function_value), elapsed)
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Send file descriptor 1 to /dev/null for the duration (C-level prints included)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (pytest capture, embedded)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def _clip(a: np.ndarray) -> np.ndarray:
+    return np.clip(a, -_INF, _INF)

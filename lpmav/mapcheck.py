@@ -1,0 +1,204 @@
+"""Geometric checks of a mission (mission.md): polygons, obstacles, explicit cells, goal, waypoints.
+
+Each check raises MissionError at the key path of the first thing it finds wrong. Lengths are
+compared with a tolerance relative to the map's extent (``tolerances``).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
+
+from .errors import MissionError
+from .mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon
+
+
+@dataclass(frozen=True, slots=True)
+class Tolerances:
+    """``length`` in m and ``area`` in m^2 below which two things count as the same."""
+
+    length: float
+    area: float
+
+
+def tolerances(boundary: Polygon) -> Tolerances:
+    """Tolerances for a map, relative to the boundary's extent."""
+    xs, ys = zip(*boundary)
+    extent = max(max(xs) - min(xs), max(ys) - min(ys), 1.0)
+    return Tolerances(length=1e-9 * extent, area=1e-9 * extent * extent)
+
+
+def free_space(mission: Mission) -> ShPolygon:
+    """The free space: the boundary minus the obstacles (a valid shapely polygon)."""
+    return ShPolygon(mission.boundary, [list(o) for o in mission.obstacles])
+
+
+def check(mission: Mission) -> None:
+    """Run every geometric check of mission.md on a structurally valid mission."""
+    src = mission.source
+    tol = tolerances(mission.boundary)
+    check_polygon(mission.boundary, "map.boundary", src, tol)
+    outer = ShPolygon(mission.boundary)
+    for i, obstacle in enumerate(mission.obstacles):
+        check_polygon(obstacle, f"map.obstacles[{i}]", src, tol)
+        poly = ShPolygon(obstacle)
+        if not outer.contains(poly) or outer.exterior.distance(poly) <= tol.length:
+            what = "touches" if outer.contains(poly) else "is not inside"
+            raise MissionError(src, f"map.obstacles[{i}]", f"{what} map.boundary; obstacles must "
+                               "lie strictly inside the boundary")
+    _check_obstacles_apart(mission.obstacles, src, tol)
+    free = free_space(mission)
+    if mission.cells is not None:
+        check_cells(mission.cells, free, src, tol)
+    objective = mission.objective
+    if isinstance(objective, Goal):
+        _check_goal(objective.point, free, mission, tol)
+    elif isinstance(objective, Patrol):
+        for i, waypoint in enumerate(objective.waypoints):
+            if free.distance(ShPoint(waypoint)) > tol.length:
+                raise MissionError(src, f"objective.patrol[{i}]",
+                                   f"{list(waypoint)} is not in the free space{_where(waypoint, mission)}")
+    elif isinstance(objective, PatrolCells):
+        n = len(mission.cells or ())
+        seen: set[int] = set()
+        for i, c in enumerate(objective.cells):
+            if not 0 <= c < n:
+                raise MissionError(src, f"objective.patrol_cells[{i}]",
+                                   f"cell {c} does not exist (cells are 0..{n - 1})")
+            if c in seen:
+                raise MissionError(src, f"objective.patrol_cells[{i}]",
+                                   f"cell {c} appears twice; a patrol visits each cell once")
+            seen.add(c)
+
+
+def check_polygon(polygon: Polygon, at: str, source: str, tol: Tolerances) -> None:
+    """A polygon must be simple (no self-intersection) and enclose an area."""
+    ring = LinearRing(polygon)
+    if not ring.is_simple:
+        raise MissionError(source, at, "polygon is self-intersecting")
+    area = abs(_signed_area(polygon))
+    if area <= tol.area:
+        raise MissionError(source, at, f"polygon has zero area ({area:.3g} m^2): are its vertices "
+                           "collinear?")
+
+
+def check_cells(cells: Sequence[Polygon], free: ShPolygon, source: str, tol: Tolerances) -> None:
+    """Explicit cells: convex, inside the free space, no overlaps, cover it, no T-junctions."""
+    polys = []
+    for i, cell in enumerate(cells):
+        at = f"map.cells[{i}]"
+        check_polygon(cell, at, source, tol)
+        if (k := reflex_vertex(cell)) is not None:
+            raise MissionError(source, at, f"cell is not convex (at vertex {k}, {list(cell[k])})")
+        poly = ShPolygon(cell)
+        outside = poly.difference(free)
+        if outside.area > tol.area:
+            raise MissionError(source, at, f"extends outside the free space ({outside.area:.3g} m^2 "
+                               f"over a wall or obstacle, near {_near(outside)})")
+        polys.append(poly)
+    tree = shapely.STRtree(polys)
+    left, right = tree.query(polys, predicate="intersects")
+    for i, j in zip(left.tolist(), right.tolist()):
+        if i < j and (overlap := polys[i].intersection(polys[j]).area) > tol.area:
+            raise MissionError(source, f"map.cells[{j}]", f"overlaps map.cells[{i}] "
+                               f"({overlap:.3g} m^2 near {_near(polys[i].intersection(polys[j]))})")
+    missing = free.difference(shapely.union_all(polys))
+    if missing.area > tol.area:
+        raise MissionError(source, "map.cells", f"cells do not cover the free space: "
+                           f"{missing.area:.3g} m^2 uncovered near {_near(missing)}")
+    _check_t_junctions(cells, source, tol)
+
+
+def reflex_vertex(polygon: Polygon) -> int | None:
+    """Index of the first vertex where a simple polygon turns against its orientation, if any.
+
+    Collinear vertices (180 degrees) are allowed: neighbours may need them to share whole edges.
+    """
+    pts = np.asarray(polygon, dtype=float)
+    sign = 1.0 if _signed_area(polygon) > 0 else -1.0
+    prev = pts - np.roll(pts, 1, axis=0)
+    nxt = np.roll(pts, -1, axis=0) - pts
+    cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
+    scale = np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1)
+    # sin of the turn angle: a relative test, so tiny and huge cells are judged alike
+    bad = np.flatnonzero(sign * cross < -1e-9 * scale)
+    return int(bad[0]) if bad.size else None
+
+
+def _check_t_junctions(cells: Sequence[Polygon], source: str, tol: Tolerances) -> None:
+    """Every vertex near another cell's edge must be an endpoint of that edge, exactly."""
+    starts, ends, owner, index = [], [], [], []
+    for i, cell in enumerate(cells):
+        for k, p in enumerate(cell):
+            starts.append(p)
+            ends.append(cell[(k + 1) % len(cell)])
+            owner.append(i)
+            index.append(k)
+    edges = shapely.linestrings(np.stack([np.asarray(starts), np.asarray(ends)], axis=1))
+    points = shapely.points(np.asarray(starts))
+    tree = shapely.STRtree(edges)
+    pt_idx, edge_idx = tree.query(points, predicate="dwithin", distance=tol.length)
+    for p, e in zip(pt_idx.tolist(), edge_idx.tolist()):
+        if owner[p] == owner[e]:
+            continue
+        v, a, b = starts[p], starts[e], ends[e]
+        if v == a or v == b:
+            continue
+        i, j = owner[p], owner[e]
+        near = [w for w in (a, b) if max(abs(w[0] - v[0]), abs(w[1] - v[1])) <= 1e3 * tol.length]
+        if near:
+            raise MissionError(source, f"map.cells[{i}]", f"vertex {index[p]} {list(v)} almost "
+                               f"equals vertex {list(near[0])} of map.cells[{j}]; shared vertices "
+                               "must be written identically")
+        raise MissionError(source, f"map.cells[{j}]", f"vertex {list(v)} of map.cells[{i}] lies "
+                           f"inside edge {index[e]} of map.cells[{j}] (a T-junction): add it to "
+                           f"map.cells[{j}] as a vertex so neighbours share whole edges")
+
+
+def _check_obstacles_apart(obstacles: Sequence[Polygon], source: str, tol: Tolerances) -> None:
+    if len(obstacles) < 2:
+        return
+    polys = [ShPolygon(o) for o in obstacles]
+    tree = shapely.STRtree(polys)
+    left, right = tree.query(polys, predicate="dwithin", distance=tol.length)
+    for i, j in zip(left.tolist(), right.tolist()):
+        if i < j:
+            what = "overlaps" if polys[i].intersects(polys[j]) else "touches"
+            raise MissionError(source, f"map.obstacles[{j}]", f"{what} map.obstacles[{i}]; "
+                               "merge them into one obstacle or keep them apart")
+
+
+def _check_goal(goal: Point, free: ShPolygon, mission: Mission, tol: Tolerances) -> None:
+    src, point = mission.source, ShPoint(goal)
+    if free.distance(point) > tol.length:
+        raise MissionError(src, "objective.goal",
+                           f"{list(goal)} is not in the free space{_where(goal, mission)}")
+    clearance = mission.vehicle.clearance
+    wall = free.boundary.distance(point)
+    if clearance > 0 and wall < clearance - tol.length:
+        raise MissionError(src, "objective.goal", f"{list(goal)} is {wall:.3g} m from a wall, "
+                           f"closer than vehicle.clearance {clearance:g} m")
+
+
+def _where(p: Point, mission: Mission) -> str:
+    point = ShPoint(p)
+    if not ShPolygon(mission.boundary).covers(point):
+        return " (outside map.boundary)"
+    for i, obstacle in enumerate(mission.obstacles):
+        if ShPolygon(obstacle).contains(point):
+            return f" (inside map.obstacles[{i}])"
+    return ""
+
+
+def _near(geometry: shapely.Geometry) -> str:
+    c = geometry.representative_point()
+    return f"[{c.x:.3f}, {c.y:.3f}]"
+
+
+def _signed_area(polygon: Polygon) -> float:
+    pts = np.asarray(polygon, dtype=float)
+    x, y = pts[:, 0], pts[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))

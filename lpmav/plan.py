@@ -1,0 +1,167 @@
+"""Mission -> GainTable: decomposition, routing and one robust LP per cell; every failure collected."""
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from . import __version__
+from .errors import CellInfeasible, PlanInfeasible, SolverError
+from .gains import (CellGains, CellMargins, FaceExit, GainTable, GoalExit, GoalObjective, Params,
+                    PatrolObjective)
+from .geometry import Decomposition, decompose
+from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, certify, solve_cell
+from .mission import Goal, Mission
+from .route import Routing, route
+
+log = logging.getLogger(__name__)
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True, slots=True)
+class Timings:
+    """Wall-clock seconds of each planning stage; ``highs_s`` is HiGHS's own solve time."""
+
+    decompose_s: float
+    route_s: float
+    lp_s: float
+    highs_s: float
+    worst_cell_s: float
+    worst_cell: int
+
+
+@dataclass(frozen=True, slots=True)
+class PlanResult:
+    """The table and what produced it."""
+
+    table: GainTable
+    decomposition: Decomposition
+    routing: Routing
+    timings: Timings
+    warnings: tuple[str, ...]
+
+
+def lp_params(mission: Mission) -> LpParams:
+    """The LP parameters of a mission (lp.md: u_max is max_speed for order 1, max_accel for 2)."""
+    v, c = mission.vehicle, mission.controller
+    u_max = v.max_speed if v.order == 1 else v.max_accel
+    assert u_max is not None
+    return LpParams(order=v.order, c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b, w_l=c.w_l,
+                    u_max=u_max, v_max=v.max_speed if v.order == 2 else None,
+                    clearance=v.clearance)
+
+
+def cell_specs(dec: Decomposition, routing: Routing) -> list[CellSpec]:
+    """One LP input per cell: its landmarks (its vertices), exit, walls and corners."""
+    specs = []
+    for i, cell in enumerate(dec.cells):
+        exit_ = routing.exits[i]
+        specs.append(CellSpec(
+            vertices=cell,
+            landmarks=tuple(dec.landmarks[k] for k in dec.landmark_ids[i]),
+            exit_face=exit_.face if isinstance(exit_, FaceExit) else None,
+            goal_vertex=cell.index(exit_.goal) if isinstance(exit_, GoalExit) else None,
+            wall=tuple(n is None for n in dec.neighbors[i]),
+            corners=dec.corners[i]))
+    return specs
+
+
+def plan(mission: Mission, *, progress: Progress | None = None) -> PlanResult:
+    """Plan a checked mission. Raises PlanInfeasible listing every infeasible cell."""
+    t0 = time.perf_counter()
+    dec = decompose(mission)
+    t1 = time.perf_counter()
+    routing = route(mission, dec)
+    t2 = time.perf_counter()
+    params = lp_params(mission)
+    specs = cell_specs(dec, routing)
+    solutions: list[CellSolution] = []
+    failures: list[CellInfeasible] = []
+    for i, spec in enumerate(specs):
+        try:
+            sol = solve_cell(spec, params, i)
+        except CellInfeasible as e:
+            failures.append(e)
+        else:
+            if (violation := certify(spec, params, sol)) > CERT_TOL:
+                raise SolverError(i, "certificate", f"gains violate a constraint by {violation:.3g}")
+            solutions.append(sol)
+        if progress is not None:
+            progress(i + 1, len(specs))
+    if failures:
+        raise PlanInfeasible(tuple(failures))
+    t3 = time.perf_counter()
+    worst = max(range(len(solutions)), key=lambda i: solutions[i].solve_s)
+    timings = Timings(decompose_s=t1 - t0, route_s=t2 - t1, lp_s=t3 - t2,
+                      highs_s=sum(s.highs_s for s in solutions),
+                      worst_cell_s=solutions[worst].solve_s, worst_cell=worst)
+    table = _table(mission, dec, routing, solutions)
+    return PlanResult(table, dec, routing, timings, tuple(_warnings(mission, dec, routing)))
+
+
+def _table(mission: Mission, dec: Decomposition, routing: Routing,
+           solutions: list[CellSolution]) -> GainTable:
+    v, c = mission.vehicle, mission.controller
+    params = lp_params(mission)
+    cells = []
+    for i, sol in enumerate(solutions):
+        m = sol.margins
+        cells.append(CellGains(
+            id=i, vertices=dec.cells[i],
+            neighbors=tuple((f, n) for f, n in enumerate(dec.neighbors[i]) if n is not None),
+            exit=routing.exits[i], landmark_ids=dec.landmark_ids[i], K1=sol.K1, K2=sol.K2,
+            S_b=sol.S_b, S_l=sol.S_l, objective=sol.objective,
+            margins=CellMargins(m.wall_m, m.progress_m, m.exit_time_s), depth_m=sol.depth_m,
+            corners=dec.corners[i], lp_objective=sol.lp_objective, solve_s=sol.solve_s))
+    objective = (GoalObjective(routing.goal) if routing.goal is not None
+                 else PatrolObjective(routing.cycle))
+    return GainTable(
+        mission=mission.name, frame="enu", order=v.order,
+        params=Params(c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b, w_l=c.w_l,
+                      u_max=params.u_max, v_max=params.v_max, altitude=v.altitude,
+                      clearance=v.clearance),
+        objective=objective, landmarks=dec.landmarks, cells=tuple(cells),
+        lpmav_version=__version__)
+
+
+def _warnings(mission: Mission, dec: Decomposition, routing: Routing) -> list[str]:
+    out = []
+    if mission.vehicle.clearance == 0:
+        out.append("vehicle.clearance is 0: optimal gains may graze walls; set it to the "
+                   "vehicle's radius plus a margin")
+    if isinstance(mission.objective, Goal) and routing.goal is not None:
+        for i, cell in enumerate(dec.cells):
+            if routing.goal in cell:
+                k = cell.index(routing.goal)
+                u, g, w = cell[k - 1], cell[k], cell[(k + 1) % len(cell)]
+                cross = (g[0] - u[0]) * (w[1] - g[1]) - (g[1] - u[1]) * (w[0] - g[0])
+                if abs(cross) < 1e-12 * max(1.0, abs(g[0]) + abs(g[1])) ** 2:
+                    out.append(f"cell {i}: the goal is a straight (180 degree) vertex: this cell "
+                               "converges to its face, not to the goal point; split the cell at "
+                               "the goal")
+    return out
+
+
+def export_cells(mission: Mission, dec: Decomposition) -> dict[str, Any]:
+    """The planned cells as an explicit-cell mission: a template for a deformed world."""
+    objective: dict[str, Any]
+    if isinstance(mission.objective, Goal):
+        objective = {"goal": list(mission.objective.point)}
+    else:
+        objective = {"patrol_cells": list(route(mission, dec).cycle)}
+    v, c = mission.vehicle, mission.controller
+    vehicle: dict[str, Any] = {"order": v.order, "max_speed": v.max_speed}
+    if v.max_accel is not None:
+        vehicle["max_accel"] = v.max_accel
+    vehicle.update(altitude=v.altitude, clearance=v.clearance)
+    return {
+        "lpmav": 1, "name": mission.name, "frame": "enu",
+        "map": {"boundary": [list(p) for p in mission.boundary],
+                "obstacles": [[list(p) for p in o] for o in mission.obstacles],
+                "cells": [[list(p) for p in cell] for cell in dec.cells]},
+        "objective": objective, "vehicle": vehicle,
+        "controller": {"c_b": list(c.c_b), "c_v": list(c.c_v), "c_dyn": c.c_dyn, "w_b": c.w_b,
+                       "w_l": c.w_l},
+    }

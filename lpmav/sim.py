@@ -1,0 +1,328 @@
+"""Closed-loop simulation of ``lpmav.Controller`` in a nominal or deformed world, judged by geometry.
+
+The vehicle is the paper's ideal integrator (order 1: velocity = command; order 2: acceleration =
+command), integrated exactly over each control period (zero-order hold). Fixes are the world's
+landmarks minus the true position, for the landmarks of the true cell and its neighbours (what a
+camera would see), with optional Gaussian noise. The judge works on the world's geometry only:
+the free space is the union of the world's cells, and a run fails if it ever leaves it, or
+re-enters the clearance band once clear of it (lp.md: tolerance 1e-6 m).
+"""
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from .control import Command, Controller
+from .errors import MissionError
+from .gains import GainTable, GoalObjective, PatrolObjective
+from .geometry import build, centroid, signed_area
+from .mission import Mission, Point, Polygon
+
+#: Judge tolerance (m): lp.md.
+WALL_TOL_M = 1e-6
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    """What the vehicle really flies in: landmark positions by table id and the cells (ccw)."""
+
+    landmarks: tuple[Point, ...]
+    cells: tuple[Polygon, ...]
+    goal: Point | None
+    name: str = "nominal"
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    """One simulated flight. Arrays: ``t`` (s), ``p`` and ``v`` (ENU m, m/s), one row per step."""
+
+    start: Point
+    t: np.ndarray
+    p: np.ndarray
+    v: np.ndarray
+    cells: tuple[int | None, ...]
+    commands: tuple[Command, ...]
+    fixes: tuple[dict[int, tuple[float, float]], ...]
+    outcome: str  # "goal", "lap", "timeout", "crossed a wall", "entered the clearance band", ...
+    time_to_goal_s: float | None
+    min_clearance_m: float
+
+    @property
+    def success(self) -> bool:
+        return self.outcome in ("goal", "lap")
+
+
+def nominal_world(table: GainTable) -> World:
+    """The world the table was planned for."""
+    goal = table.objective.point if isinstance(table.objective, GoalObjective) else None
+    return World(table.landmarks, tuple(c.vertices for c in table.cells), goal)
+
+
+def deformed_world(table: GainTable, world: Mission) -> World:
+    """A world mission whose cells are the table's cells moved (mission.md). Raises MissionError."""
+    src = world.source
+    if world.cells is None:
+        raise MissionError(src, "map.cells", "a world needs explicit cells: write one with "
+                           "'lpmav plan MISSION --export-cells WORLD.yaml' and move its vertices")
+    if len(world.cells) != len(table.cells):
+        raise MissionError(src, "map.cells", f"{len(world.cells)} cells, but the gain table has "
+                           f"{len(table.cells)}; make the world from 'lpmav plan --export-cells'")
+    dec = build(world.cells)
+    index = {p: i for i, p in enumerate(table.landmarks)}
+    positions: dict[int, Point] = {}
+    for i, (cell, ids) in enumerate(zip(table.cells, dec.landmark_ids)):
+        if len(ids) != len(cell.vertices):
+            raise MissionError(src, f"map.cells[{i}]", f"{len(ids)} vertices, but cell {i} of the "
+                               f"gain table has {len(cell.vertices)}")
+        table_ids = [index[v] for v in cell.vertices]
+        for k, (w_id, t_id) in enumerate(zip(ids, table_ids)):
+            if positions.setdefault(t_id, dec.landmarks[w_id]) != dec.landmarks[w_id]:
+                raise MissionError(src, f"map.cells[{i}][{k}]", f"landmark {t_id} is at two "
+                                   "places in this world: keep the cells' shared vertices shared")
+    if len(positions) != len(table.landmarks):
+        raise MissionError(src, "map.cells", "the world's cells do not match the gain table's "
+                           "landmarks; make the world from 'lpmav plan --export-cells'")
+    landmarks = tuple(positions[i] for i in range(len(table.landmarks)))
+    cells = tuple(tuple(landmarks[index[v]] for v in cell.vertices) for cell in table.cells)
+    goal = None
+    if isinstance(table.objective, GoalObjective):
+        goal = landmarks[index[table.objective.point]]
+    return World(landmarks, cells, goal, name=world.name)
+
+
+def default_starts(world: World, clearance: float, count: int | None = None,
+                   seed: int = 0) -> list[Point]:
+    """Start points in every cell, clear of the clearance band.
+
+    Without ``count``: each cell's centroid and the points halfway from it to each vertex.
+    With ``count``: about that many in all, spread by area, at least one per cell (seeded).
+    """
+    free = free_space(world)
+    walls = free.boundary
+    rng = random.Random(seed)
+    areas = [signed_area(c) for c in world.cells]
+    total = sum(areas)
+    starts: list[Point] = []
+    for cell, area in zip(world.cells, areas):
+        c = centroid(cell)
+        if count is None:
+            candidates = [c] + [((c[0] + v[0]) / 2, (c[1] + v[1]) / 2) for v in cell]
+        else:
+            n = max(1, round(count * area / total))
+            candidates = [c] + [_sample(cell, rng) for _ in range(n - 1)]
+        ok = [p for p in candidates
+              if walls.distance(shapely.Point(p)) >= clearance + 0.02]
+        starts.extend(ok or [c])
+    return starts
+
+
+def _sample(cell: Polygon, rng: random.Random) -> Point:
+    """A uniform random point in a convex polygon (fan triangles weighted by area)."""
+    tris = [(cell[0], cell[k], cell[k + 1]) for k in range(1, len(cell) - 1)]
+    weights = [abs(signed_area(t)) for t in tris]
+    a, b, c = rng.choices(tris, weights)[0]
+    r1, r2 = rng.random(), rng.random()
+    if r1 + r2 > 1:
+        r1, r2 = 1 - r1, 1 - r2
+    return (a[0] + r1 * (b[0] - a[0]) + r2 * (c[0] - a[0]),
+            a[1] + r1 * (b[1] - a[1]) + r2 * (c[1] - a[1]))
+
+
+def free_space(world: World) -> shapely.Geometry:
+    """Union of the world's cells."""
+    return shapely.union_all([shapely.Polygon(c) for c in world.cells])
+
+
+@dataclass(frozen=True, slots=True)
+class SimOptions:
+    """Control period (s), time limit (s), fix noise (m, std per axis), goal tolerance (m)."""
+
+    period_s: float = 0.05
+    t_max_s: float = 300.0
+    noise_m: float = 0.0
+    goal_tolerance_m: float = 0.1
+    settle_s: float = 1.0
+    seed: int = 0
+    laps: int = 1
+
+
+def simulate(table: GainTable, world: World, start: Point, options: SimOptions = SimOptions(),
+             *, record: bool = False) -> Run:
+    """Fly one start to the end and judge it."""
+    ctl = Controller(table, options.period_s, goal_tolerance_m=options.goal_tolerance_m)
+    rng = random.Random(options.seed)
+    visible = _visibility(table)
+    polys = world.cells
+    dt = options.period_s
+    p = [float(start[0]), float(start[1])]
+    v = [0.0, 0.0]
+    true_cell = _true_cell(polys, p, None, table)
+    ts, ps, vs, cells, commands, fix_log = [0.0], [tuple(p)], [tuple(v)], [true_cell], [], []
+    cycle = table.objective.cycle if isinstance(table.objective, PatrolObjective) else ()
+    lap = _LapCounter(cycle, options.laps)
+    settled_since: float | None = None
+    outcome, t_goal = "timeout", None
+    steps = int(round(options.t_max_s / dt))
+    for k in range(1, steps + 1):
+        ids = visible[true_cell] if true_cell is not None else ()
+        fixes = {i: (world.landmarks[i][0] - p[0] + _noise(rng, options.noise_m),
+                     world.landmarks[i][1] - p[1] + _noise(rng, options.noise_m)) for i in ids}
+        cmd = ctl.step(fixes, (v[0], v[1]) if table.order == 2 else None)
+        if record:
+            commands.append(cmd)
+            fix_log.append(fixes)
+        if table.order == 1:
+            v = [cmd.velocity[0], cmd.velocity[1]]
+            p = [p[0] + v[0] * dt, p[1] + v[1] * dt]
+        else:
+            assert cmd.accel is not None
+            a = cmd.accel
+            p = [p[0] + v[0] * dt + 0.5 * a[0] * dt * dt, p[1] + v[1] * dt + 0.5 * a[1] * dt * dt]
+            v = [v[0] + a[0] * dt, v[1] + a[1] * dt]
+        t = k * dt
+        true_cell = _true_cell(polys, p, true_cell, table)
+        ts.append(t)
+        ps.append((p[0], p[1]))
+        vs.append((v[0], v[1]))
+        cells.append(true_cell)
+        if true_cell is None:
+            outcome = "left the free space"
+            break
+        if world.goal is not None:
+            near = math.dist(p, world.goal) <= options.goal_tolerance_m and math.hypot(*v) < 0.05
+            if near and settled_since is None:
+                settled_since = t
+            elif not near:
+                settled_since = None
+            if settled_since is not None and t - settled_since >= options.settle_s:
+                outcome, t_goal = "goal", settled_since
+                break
+        elif lap.update(true_cell):
+            outcome, t_goal = "lap", t
+            break
+    P = np.asarray(ps)
+    verdict, min_clear = judge(world, P, table.params.clearance, order=table.order,
+                               accel_max=table.params.u_max, period_s=dt)
+    if verdict is not None:
+        outcome = verdict
+    return Run(start=(float(start[0]), float(start[1])), t=np.asarray(ts), p=P,
+               v=np.asarray(vs), cells=tuple(cells), commands=tuple(commands),
+               fixes=tuple(fix_log), outcome=outcome,
+               time_to_goal_s=t_goal if outcome in ("goal", "lap") else None,
+               min_clearance_m=min_clear)
+
+
+def simulate_many(table: GainTable, world: World, starts: Sequence[Point],
+                  options: SimOptions = SimOptions(), *,
+                  progress: Callable[[int, int], None] | None = None) -> list[Run]:
+    """Every start, in order (each with its own seed offset)."""
+    runs = []
+    for i, s in enumerate(starts):
+        opts = SimOptions(**{**{f: getattr(options, f) for f in SimOptions.__slots__},  # type: ignore[attr-defined]
+                             "seed": options.seed + i})
+        runs.append(simulate(table, world, s, opts))
+        if progress is not None:
+            progress(i + 1, len(starts))
+    return runs
+
+
+class _LapCounter:
+    """Counts forward transitions along the patrol cycle; a lap is ``len(cycle)`` of them."""
+
+    def __init__(self, cycle: tuple[int, ...], laps: int) -> None:
+        self.next = {c: cycle[(k + 1) % len(cycle)] for k, c in enumerate(cycle)}
+        self.need = laps * len(cycle)
+        self.count = 0
+        self.last: int | None = None
+
+    def update(self, cell: int | None) -> bool:
+        if cell is None or cell == self.last:
+            return False
+        if self.last is not None and self.next.get(self.last) == cell:
+            self.count += 1
+        self.last = cell
+        return bool(self.next) and self.count >= self.need
+
+
+def _visibility(table: GainTable) -> list[tuple[int, ...]]:
+    """Landmarks a camera sees from each cell: its own and its neighbours'."""
+    own = [set(c.landmark_ids) | set(_vertex_ids(table, c.id)) for c in table.cells]
+    out = []
+    for c in table.cells:
+        ids = set(own[c.id])
+        for _, n in c.neighbors:
+            ids |= own[n]
+        out.append(tuple(sorted(ids)))
+    return out
+
+
+def _vertex_ids(table: GainTable, cell: int) -> list[int]:
+    index = {p: i for i, p in enumerate(table.landmarks)}
+    return [index[v] for v in table.cells[cell].vertices]
+
+
+def _inside(poly: Polygon, p: Sequence[float], eps: float = 1e-9) -> bool:
+    n = len(poly)
+    for k in range(n):
+        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
+        if (x1 - x0) * (p[1] - y0) - (y1 - y0) * (p[0] - x0) < -eps * math.hypot(x1 - x0, y1 - y0):
+            return False
+    return True
+
+
+def _true_cell(polys: tuple[Polygon, ...], p: Sequence[float], last: int | None,
+               table: GainTable) -> int | None:
+    """The world cell containing p: the last one, its neighbours, then all cells."""
+    if last is not None:
+        if _inside(polys[last], p):
+            return last
+        for _, n in table.cells[last].neighbors:
+            if _inside(polys[n], p):
+                return n
+    for i, poly in enumerate(polys):
+        if _inside(poly, p):
+            return i
+    return None
+
+
+def _noise(rng: random.Random, sigma: float) -> float:
+    return rng.gauss(0.0, sigma) if sigma > 0 else 0.0
+
+
+def judge(world: World, p: np.ndarray, clearance: float, *, order: int = 1,
+          accel_max: float = 0.0, period_s: float = 0.05) -> tuple[str | None, float]:
+    """Check a trajectory against the world's walls. Returns (failure or None, min clearance m).
+
+    Between samples, order 1 moves on the chord; order 2 on a parabola within
+    ``accel_max * period_s^2 / 8`` of it, which is added to the tolerance of the chord test.
+    """
+    free = free_space(world)
+    walls = free.boundary
+    d = shapely.distance(walls, shapely.points(p))
+    inside = shapely.contains_xy(free, p[:, 0], p[:, 1]) | (d <= WALL_TOL_M)
+    sag = accel_max * period_s ** 2 / 8 if order == 2 else 0.0
+    if not inside.all():
+        return "crossed a wall", float(-d[~inside].max())
+    seg_len = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    near = np.flatnonzero(np.minimum(d[:-1], d[1:]) <= seg_len + clearance + sag)
+    seg_d = np.full(len(seg_len), np.inf)
+    if near.size:
+        segs = shapely.linestrings(np.stack([p[near], p[near + 1]], axis=1))
+        covered = shapely.covered_by(segs, free.buffer(WALL_TOL_M + sag))
+        if not covered.all():
+            return "crossed a wall", 0.0
+        seg_d[near] = shapely.distance(walls, segs) - sag
+    min_clear = float(min(d.min(), seg_d.min()))
+    if clearance > 0:
+        clear = d >= clearance - WALL_TOL_M
+        if clear.any():
+            first = int(np.argmax(clear))
+            later = np.concatenate([d[first:], seg_d[first:]])
+            if (later < clearance - WALL_TOL_M).any():
+                return "entered the clearance band", min_clear
+    return None, min_clear

@@ -1,0 +1,1 @@
+"""A MAVLink mock autopilot (ArduPilot Copter and PX4 flavors) for tests and demos."""
