@@ -40,6 +40,7 @@ class Decomposition:
     landmark_ids: tuple[tuple[int, ...], ...]
     neighbors: tuple[tuple[int | None, ...], ...]
     corners: tuple[tuple[tuple[int, Point], ...], ...]
+    numbered: tuple[Polygon, ...]
 
 
 def decompose(mission: Mission) -> Decomposition:
@@ -71,7 +72,8 @@ def build(cells: Sequence[Polygon]) -> Decomposition:
     neighbors = tuple(tuple(owner.get((b, a)) for a, b in zip(cell_ids, cell_ids[1:] + cell_ids[:1]))
                       for cell_ids in ccw_ids)
     corners = _corners(ccw_cells, ccw_ids, neighbors, points)
-    return Decomposition(tuple(ccw_cells), points, tuple(ccw_ids), neighbors, corners)
+    return Decomposition(tuple(ccw_cells), points, tuple(ccw_ids), neighbors, corners,
+                         tuple(tuple(c) for c in cells))
 
 
 # --- auto decomposition ---------------------------------------------------------------------

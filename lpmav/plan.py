@@ -160,7 +160,7 @@ def export_cells(mission: Mission, dec: Decomposition) -> dict[str, Any]:
         "lpmav": 1, "name": mission.name, "frame": "enu",
         "map": {"boundary": [list(p) for p in mission.boundary],
                 "obstacles": [[list(p) for p in o] for o in mission.obstacles],
-                "cells": [[list(p) for p in cell] for cell in dec.cells]},
+                "cells": [[list(p) for p in cell] for cell in dec.numbered]},
         "objective": objective, "vehicle": vehicle,
         "controller": {"c_b": list(c.c_b), "c_v": list(c.c_v), "c_dyn": c.c_dyn, "w_b": c.w_b,
                        "w_l": c.w_l},
