@@ -8,7 +8,7 @@ minimum rotated rectangle, and T-junctions repaired so that neighbours share who
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,46 +90,108 @@ def auto_cells(mission: Mission) -> list[Polygon]:
     limit = mission.max_cell_size
     goal = mission.objective.point if isinstance(mission.objective, Goal) else None
     pool = _VertexPool()
-    cells = [pool.cycle(t) for t in conforming_triangles(free, limit, goal, tol)]
+    mesh = conforming_triangles(free, limit, goal, tol, mission.vehicle.clearance)
+    cells = [pool.cycle(t) for t in mesh.triangles]
     keep = frozenset({pool.index[goal]} if goal is not None else ())
+    walls = frozenset(pool.index[p] for p in mesh.walls if p in pool.index)
+    layer = frozenset(pool.index[p] for p in mesh.layer if p in pool.index)
+    spurs = frozenset((pool.index[a], pool.index[b]) for a, b in mesh.spurs
+                      if a in pool.index and b in pool.index)
+    # first rebuild the layer quads (their diagonals join a wall vertex to a layer point)
+    cells = _merge(cells, pool, limit, keep, relaxed=True,
+                   only=lambda a, b: ((a in walls and b in layer) or (b in walls and a in layer))
+                   and (a, b) not in spurs and (b, a) not in spurs)
     cells = _merge(cells, pool, limit, keep)
     return [tuple(pool.points[k] for k in cell)
             for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
 
 
-def conforming_triangles(free: ShPolygon, limit: float | None, goal: Point | None,
-                         tol: float) -> list[list[Point]]:
-    """Delaunay triangles of the free space whose edges include every wall (Steiner points added).
+@dataclass(frozen=True, slots=True)
+class _Mesh:
+    """A conforming triangulation with its boundary layer: ``walls`` are the wall vertices,
+    ``layer`` the other vertices of the layer quads, ``spurs`` the wall-vertex-to-layer edges."""
 
-    Walls are cut into pieces of at most ``limit / 2`` and an interior lattice of that spacing is
-    added when ``limit`` is given; a wall piece missing from the triangulation is halved until it
-    appears (segment recovery, as in Ruppert's refinement).
+    triangles: list[list[Point]]
+    walls: set[Point]
+    layer: set[Point]
+    spurs: set[tuple[Point, Point]]
+
+
+def conforming_triangles(free: ShPolygon, limit: float | None, goal: Point | None,
+                         tol: float, clearance: float = 0.0) -> _Mesh:
+    """Delaunay triangles of the free space with a boundary layer of quadrilaterals.
+
+    Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
+    bisector into the free space, and consecutive spur ends are joined: the quadrilaterals
+    between a wall piece and its offset are the only cells that touch that wall, so every cell
+    at a wall vertex has a wall face there (lp.md's barriers guard faces and reflex corners, not
+    a cell that touches a wall at a vertex alone). Inside the layer, an interior lattice of
+    spacing ``limit / 2`` is added when ``limit`` is given. A constraint edge missing from the
+    Delaunay triangulation is halved until it appears (segment recovery, as in Ruppert's).
     """
     from scipy.spatial import Delaunay
 
     step = limit / 2 if limit is not None else math.inf
-    walls = _wall_pieces(free, step, goal, tol)
-    pts = {p for seg in walls for p in seg}
+    rings = _wall_rings(free, step, goal, tol)
+    offsets = _layer(free, rings, limit, goal, clearance)
+    segments: list[tuple[Point, Point]] = []
+    spurs: set[tuple[Point, Point]] = set()
+    quad_wall: dict[tuple[Point, Point], tuple[Point, Point]] = {}  # offset edge -> wall piece
+    for ring, offset in zip(rings, offsets):
+        n = len(ring)
+        for k in range(n):
+            segments.append((ring[k], ring[(k + 1) % n]))
+            segments.append((offset[k], offset[(k + 1) % n]))
+            segments.append((ring[k], offset[k]))
+            spurs.add((ring[k], offset[k]))
+            quad_wall[(offset[k], offset[(k + 1) % n])] = (ring[k], ring[(k + 1) % n])
+    walls = {p for ring in rings for p in ring}
+    layer = {p for offset in offsets for p in offset}
+    pts = walls | layer
     if goal is not None:
         pts.add(goal)
     if limit is not None:
-        pts |= _lattice(free, step)
+        band = shapely.union_all([shapely.Polygon(list(r) + list(reversed(o)))
+                                  for r, o in zip(rings, offsets)]).buffer(step / 4)
+        pts |= {p for p in _lattice(free, step) if not band.contains(shapely.Point(p))}
+    budget = 20 * len(pts) + 1000
     for _ in range(64):
+        if len(pts) > budget:
+            break
         coords = np.array(sorted(pts))
         tri = Delaunay(coords)
         edges = set()
         for a, b, c in tri.simplices.tolist():
             edges.update({(a, b), (b, a), (b, c), (c, b), (c, a), (a, c)})
         index = {tuple(p): k for k, p in enumerate(coords.tolist())}
-        missing = [seg for seg in walls if (index[seg[0]], index[seg[1]]) not in edges]
+        missing = [seg for seg in segments if (index[seg[0]], index[seg[1]]) not in edges]
         if not missing:
             break
         for seg in missing:
-            walls.remove(seg)
-            m = ((seg[0][0] + seg[1][0]) / 2, (seg[0][1] + seg[1][1]) / 2)
-            walls.extend([(seg[0], m), (m, seg[1])])
-            pts.add(m)
+            if seg not in segments:
+                continue  # already split with its quad this round
+            m = _split(segments, seg, pts)
+            if seg[0] in walls and seg[1] in walls:
+                walls.add(m)
+            else:
+                layer.add(m)
+            if seg in spurs:
+                spurs.discard(seg)
+                spurs.update({(seg[0], m), (m, seg[1])})
+            wall = quad_wall.pop(seg, None)
+            if wall is not None and wall in segments:
+                # split the whole quad: a midpoint on its inner edge alone would be a straight
+                # vertex beside a face that may be an exit (S_l = 0 there)
+                f = _split(segments, wall, pts)
+                walls.add(f)
+                segments.append((f, m))
+                spurs.add((f, m))
+                quad_wall[(seg[0], m)] = (wall[0], f)
+                quad_wall[(m, seg[1])] = (f, wall[1])
     else:
+        raise MissionError("", "map", "could not triangulate the free space (walls too close "
+                           "to each other for their length); simplify the map or give cells")
+    if len(pts) > budget:
         raise MissionError("", "map", "could not triangulate the free space (walls too close "
                            "to each other for their length); simplify the map or give cells")
     out = []
@@ -138,25 +200,136 @@ def conforming_triangles(free: ShPolygon, limit: float | None, goal: Point | Non
         cx, cy = (sum(p[0] for p in ring) / 3, sum(p[1] for p in ring) / 3)
         if abs(signed_area(ring)) > tol * tol and shapely.contains_xy(free, cx, cy):
             out.append([(float(x), float(y)) for x, y in ring])
+    return _Mesh(out, walls, layer, spurs)
+
+
+def _split(segments: list[tuple[Point, Point]], seg: tuple[Point, Point],
+           pts: set[Point]) -> Point:
+    """Replace a constraint segment by its two halves; returns the midpoint."""
+    segments.remove(seg)
+    m = ((seg[0][0] + seg[1][0]) / 2, (seg[0][1] + seg[1][1]) / 2)
+    segments.extend([(seg[0], m), (m, seg[1])])
+    pts.add(m)
+    return m
+
+
+def _wall_rings(free: ShPolygon, step: float, goal: Point | None,
+                tol: float) -> list[list[Point]]:
+    """Each wall ring with the free space on its left, cut at the goal and into pieces <= step."""
+    out = []
+    for ring, outer in [(free.exterior, True)] + [(r, False) for r in free.interiors]:
+        coords = [(float(x), float(y)) for x, y in ring.coords[:-1]]
+        if (signed_area(coords) > 0) != outer:  # a ccw exterior, a cw hole
+            coords.reverse()
+        pieces = _wall_pieces(coords + coords[:1], step, {goal} if goal else set(), tol)
+        out.append([a for a, _ in pieces])
     return out
 
 
-def _wall_pieces(free: ShPolygon, step: float, goal: Point | None,
+def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
+           goal: Point | None, clearance: float) -> list[list[Point]]:
+    """Offset point of every wall vertex: along its bisector, at a depth that keeps the layer
+    quads convex, clear of each other, of the goal and of the walls opposite; where there is
+    room, at least three clearances deep (a thinner quad would lie in the clearance band)."""
+    cap = max(limit / 3, 3 * clearance) if limit is not None else math.inf
+    goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
+    dirs, depth = [], []
+    for ring in rings:
+        n = len(ring)
+        d_ring, l_ring = [], []
+        for k in range(n):
+            u, v, w = ring[k - 1], ring[k], ring[(k + 1) % n]
+            m, half = _bisector(u, v, w)
+            reach = _ray_reach(free, v, m)
+            d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
+            length = min(cap, reach / 2.5)
+            if goal is not None and math.dist(v, goal) < 3 * length + goal_room:
+                length = min(length, 0.5 * goal_room)
+            l_ring.append(length)
+        for _ in range(2):  # neighbours of similar depth keep the quads convex
+            l_ring = [min(l_ring[k - 1], l_ring[k], l_ring[(k + 1) % n]) * 0.5 + l_ring[k] * 0.5
+                      if l_ring[k] > 1.5 * min(l_ring[k - 1], l_ring[(k + 1) % n]) else l_ring[k]
+                      for k in range(n)]
+        dirs.append(d_ring)
+        depth.append(l_ring)
+    for _ in range(16):
+        offsets = [[(v[0] + l * f * m[0], v[1] + l * f * m[1]) for v, (m, f), l in zip(r, d, ls)]
+                   for r, d, ls in zip(rings, dirs, depth)]
+        bad = _layer_clashes(rings, offsets, free)
+        if not bad:
+            return offsets
+        for ring_i, k in bad:
+            depth[ring_i][k] *= 0.5
+    return offsets
+
+
+def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
+    """Unit bisector at v into the free space (on the left of u->v->w) and half the angle."""
+    b = _unit(w[0] - v[0], w[1] - v[1])
+    a = _unit(u[0] - v[0], u[1] - v[1])
+    angle = math.atan2(b[0] * a[1] - b[1] * a[0], b[0] * a[0] + b[1] * a[1]) % (2 * math.pi)
+    half = angle / 2
+    c, s = math.cos(half), math.sin(half)
+    return (b[0] * c - b[1] * s, b[0] * s + b[1] * c), half
+
+
+def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
+                   free: ShPolygon) -> set[tuple[int, int]]:
+    """Wall vertices whose spur or offset edge leaves the free space or meets another's."""
+    segs, owner = [], []
+    for i, (ring, off) in enumerate(zip(rings, offsets)):
+        n = len(ring)
+        for k in range(n):
+            segs.append((ring[k], off[k]))
+            owner.append(((i, k),))
+            segs.append((off[k], off[(k + 1) % n]))
+            owner.append(((i, k), (i, (k + 1) % n)))
+    lines = shapely.linestrings([[a, b] for a, b in segs])
+    bad: set[tuple[int, int]] = set()
+    inside = shapely.covered_by(lines, free)
+    for j in np.flatnonzero(~inside).tolist():
+        bad.update(owner[j])
+    tree = shapely.STRtree(lines)
+    left, right = tree.query(lines, predicate="intersects")
+    for a, b in zip(left.tolist(), right.tolist()):
+        if a < b and not set(segs[a]) & set(segs[b]):
+            bad.update(owner[a])
+            bad.update(owner[b])
+    return bad
+
+
+def _unit(x: float, y: float) -> Point:
+    n = math.hypot(x, y)
+    return (x / n, y / n)
+
+
+def _ray_reach(free: ShPolygon, q: Point, m: Point) -> float:
+    """Distance from q along m to the next wall (the ray starts just off q)."""
+    x0, y0, x1, y1 = free.bounds
+    far = 2 * math.hypot(x1 - x0, y1 - y0)
+    ray = shapely.LineString([q, (q[0] + far * m[0], q[1] + far * m[1])])
+    best = far
+    for x, y in shapely.get_coordinates(ray.intersection(free.boundary)):
+        d = math.hypot(x - q[0], y - q[1])
+        if d > 1e-9 * far:
+            best = min(best, d)
+    return best
+
+
+def _wall_pieces(coords: list[Point], step: float, cuts: set[Point],
                  tol: float) -> list[tuple[Point, Point]]:
-    """Every wall edge, cut into equal pieces of at most ``step`` (and at the goal, on a wall)."""
+    """The edges of a closed ring, cut at the points of ``cuts`` on them, then into pieces of at
+    most ``step``."""
     pieces = []
-    for ring in [free.exterior, *free.interiors]:
-        coords = [(float(x), float(y)) for x, y in ring.coords]
-        for a, b in zip(coords, coords[1:]):
-            stops = [a, b]
-            if goal is not None and _on_segment(goal, a, b, tol):
-                stops = [a, goal, b]
-            for p, q in zip(stops, stops[1:]):
-                length = math.dist(p, q)
-                n = max(1, math.ceil(length / step - 1e-9)) if math.isfinite(step) else 1
-                ends = [p] + [(p[0] + (q[0] - p[0]) * k / n, p[1] + (q[1] - p[1]) * k / n)
-                              for k in range(1, n)] + [q]
-                pieces.extend(zip(ends, ends[1:]))
+    for a, b in zip(coords, coords[1:]):
+        on = sorted((c for c in cuts if _on_segment(c, a, b, tol)), key=lambda c: math.dist(a, c))
+        stops = [a, *on, b]
+        for p, q in zip(stops, stops[1:]):
+            length = math.dist(p, q)
+            n = max(1, math.ceil(length / step - 1e-9)) if math.isfinite(step) else 1
+            ends = [p] + [(p[0] + (q[0] - p[0]) * k / n, p[1] + (q[1] - p[1]) * k / n)
+                          for k in range(1, n)] + [q]
+            pieces.extend(zip(ends, ends[1:]))
     return pieces
 
 
@@ -199,13 +372,16 @@ class _VertexPool:
 
 
 def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
-           keep: frozenset[int] = frozenset()) -> list[list[int]]:
+           keep: frozenset[int] = frozenset(), *, relaxed: bool = False,
+           only: Callable[[int, int], bool] | None = None) -> list[list[int]]:
     """Hertel-Mehlhorn: drop shared edges, longest first, while the union stays convex.
 
     The union must turn strictly at every vertex another cell also uses: a straight vertex there
     would put a face in line with a neighbour's face, and when either is an exit face the exit
-    line's own barrier forbids crossing it (S_l = 0, or infeasible with a clearance). A vertex in
-    ``keep`` (the goal) never joins two of its cells.
+    line's own barrier forbids crossing it (S_l = 0, or infeasible with a clearance). ``relaxed``
+    allows straight vertices (used to rebuild the layer quads, whose recovered edges may carry
+    midpoints). A vertex in ``keep`` (the goal) never joins two of its cells. ``only`` limits the
+    edges considered.
     """
     pts = pool.points
     alive: dict[int, list[int]] = dict(enumerate(cells))
@@ -215,7 +391,8 @@ def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
         for a, b in zip(cyc, cyc[1:] + cyc[:1]):
             owner[(a, b)] = c
             users.setdefault(a, set()).add(c)
-    diagonals = sorted({(min(a, b), max(a, b)) for (a, b) in owner if (b, a) in owner},
+    diagonals = sorted({(min(a, b), max(a, b)) for (a, b) in owner
+                        if (b, a) in owner and (only is None or only(a, b))},
                        key=lambda e: (-math.dist(pts[e[0]], pts[e[1]]), e))
     for a, b in diagonals:
         p, q = owner.get((a, b)), owner.get((b, a))
@@ -226,7 +403,7 @@ def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
         merged = _join(alive[p], alive[q], a, b)
         if merged is None:
             continue
-        shared = {v for v in (a, b) if users[v] - {p, q}}
+        shared = set() if relaxed else {v for v in (a, b) if users[v] - {p, q}}
         if not _convex_at(merged, pts, (a, b), strict=shared):
             continue
         if limit is not None and diameter([pts[k] for k in merged]) > limit:

@@ -4,13 +4,13 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from . import __version__
 from .errors import CellInfeasible, PlanInfeasible, SolverError
-from .gains import (CellGains, CellMargins, FaceExit, GainTable, GoalExit, GoalObjective, Params,
-                    PatrolObjective)
+from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
+                    Params, PatrolObjective)
 from .geometry import Decomposition, decompose
 from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, certify, solve_cell
 from .mission import Goal, Mission
@@ -18,6 +18,9 @@ from .route import Routing, route
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
+#: A face exit whose S_l is above -WEAK_PROGRESS * u_max makes no real progress (the paper's
+#: finite exit time needs S_l < 0): the planner then tries the cell's other loop-free exits.
+WEAK_PROGRESS = 0.02
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,19 +82,19 @@ def plan(mission: Mission, *, progress: Progress | None = None) -> PlanResult:
     specs = cell_specs(dec, routing)
     solutions: list[CellSolution] = []
     failures: list[CellInfeasible] = []
+    exits = list(routing.exits)
     for i, spec in enumerate(specs):
         try:
-            sol = solve_cell(spec, params, i)
+            sol, exits[i] = _solve_with_fallback(spec, params, i, dec, routing)
         except CellInfeasible as e:
             failures.append(e)
         else:
-            if (violation := certify(spec, params, sol)) > CERT_TOL:
-                raise SolverError(i, "certificate", f"gains violate a constraint by {violation:.3g}")
             solutions.append(sol)
         if progress is not None:
             progress(i + 1, len(specs))
     if failures:
         raise PlanInfeasible(tuple(failures))
+    routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
     t3 = time.perf_counter()
     worst = max(range(len(solutions)), key=lambda i: solutions[i].solve_s)
     timings = Timings(decompose_s=t1 - t0, route_s=t2 - t1, lp_s=t3 - t2,
@@ -99,6 +102,34 @@ def plan(mission: Mission, *, progress: Progress | None = None) -> PlanResult:
                       worst_cell_s=solutions[worst].solve_s, worst_cell=worst)
     table = _table(mission, dec, routing, solutions)
     return PlanResult(table, dec, routing, timings, tuple(_warnings(mission, dec, routing)))
+
+
+def _solve_with_fallback(spec: CellSpec, params: LpParams, i: int, dec: Decomposition,
+                         routing: Routing) -> tuple[CellSolution, Exit]:
+    """Solve for the routed exit; if it is infeasible or weak, try the other loop-free exits."""
+    first: CellInfeasible | None = None
+    best: tuple[CellSolution, Exit] | None = None
+    for exit_ in [routing.exits[i], *routing.alternatives(dec, i)]:
+        if isinstance(exit_, FaceExit):
+            spec = replace(spec, exit_face=exit_.face)
+        try:
+            sol = solve_cell(spec, params, i)
+        except CellInfeasible as e:
+            first = first or e
+            continue
+        if (violation := certify(spec, params, sol)) > CERT_TOL:
+            raise SolverError(i, "certificate", f"gains violate a constraint by {violation:.3g}")
+        if best is None or sol.S_l < best[0].S_l:
+            best = (sol, exit_)
+        if not isinstance(exit_, FaceExit) or sol.S_l < -WEAK_PROGRESS * params.u_max:
+            break
+    if best is None:
+        assert first is not None
+        raise first
+    if best[1] != routing.exits[i]:
+        log.info("cell %d: exit through face %s instead (the routed exit was %s)", i,
+                 getattr(best[1], "face", "?"), "infeasible" if first else "weak")
+    return best
 
 
 def _table(mission: Mission, dec: Decomposition, routing: Routing,
@@ -114,7 +145,8 @@ def _table(mission: Mission, dec: Decomposition, routing: Routing,
             exit=routing.exits[i], landmark_ids=dec.landmark_ids[i], K1=sol.K1, K2=sol.K2,
             S_b=sol.S_b, S_l=sol.S_l, objective=sol.objective,
             margins=CellMargins(m.wall_m, m.progress_m, m.exit_time_s), depth_m=sol.depth_m,
-            corners=dec.corners[i], lp_objective=sol.lp_objective, solve_s=sol.solve_s))
+            corners=dec.corners[i] if v.clearance > 0 else (),  # lp.md: only with a clearance
+            lp_objective=sol.lp_objective, solve_s=sol.solve_s))
     objective = (GoalObjective(routing.goal) if routing.goal is not None
                  else PatrolObjective(routing.cycle))
     return GainTable(

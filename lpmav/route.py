@@ -18,11 +18,30 @@ from .mission import Goal, Mission, Patrol, PatrolCells, Point
 
 @dataclass(frozen=True, slots=True)
 class Routing:
-    """Exits per cell, the patrol cycle (empty for a goal) and the goal landmark (None for patrol)."""
+    """Exits per cell, the patrol cycle (empty for a goal) and the goal (None for a patrol).
+
+    ``distance[i]`` is cell i's route length to the goal (or onto the cycle, 0 on it); any exit
+    to a neighbour with a smaller distance keeps the routing loop-free.
+    """
 
     exits: tuple[Exit, ...]
     cycle: tuple[int, ...]
     goal: Point | None
+    distance: tuple[float, ...] = ()
+
+    def alternatives(self, dec: Decomposition, cell: int) -> list[FaceExit]:
+        """Other loop-free exits of a cell, best route first (none for goal and cycle cells)."""
+        here = self.distance[cell]
+        if not isinstance(self.exits[cell], FaceExit) or here == 0.0:
+            return []
+        centroids = [centroid(c) for c in dec.cells]
+        options = []
+        for n, w in _edges(dec, centroids, cell):
+            if self.distance[n] < here and n != self.exits[cell].next:
+                face = face_between(dec, cell, n)
+                assert face is not None
+                options.append((self.distance[n] + w, FaceExit(face, n)))
+        return [e for _, e in sorted(options, key=lambda t: (t[0], t[1].next))]
 
 
 def route(mission: Mission, dec: Decomposition) -> Routing:
@@ -30,13 +49,15 @@ def route(mission: Mission, dec: Decomposition) -> Routing:
     objective = mission.objective
     if isinstance(objective, Goal):
         goal = (float(objective.point[0]), float(objective.point[1]))
-        return Routing(_goal_exits(dec, goal), (), goal)
+        exits, distance = _goal_exits(dec, goal)
+        return Routing(exits, (), goal, distance)
     if isinstance(objective, PatrolCells):
         cycle = _checked_cycle(dec, objective.cells, mission.source)
     else:
         assert isinstance(objective, Patrol)
         cycle = _waypoint_cycle(dec, objective.waypoints, mission.source)
-    return Routing(_patrol_exits(dec, cycle), cycle, None)
+    exits, distance = _patrol_exits(dec, cycle)
+    return Routing(exits, cycle, None, distance)
 
 
 def face_between(dec: Decomposition, a: int, b: int) -> int | None:
@@ -86,11 +107,11 @@ def _dijkstra(dec: Decomposition, sources: dict[int, float],
     return dist, prev
 
 
-def _goal_exits(dec: Decomposition, goal: Point) -> tuple[Exit, ...]:
+def _goal_exits(dec: Decomposition, goal: Point) -> tuple[tuple[Exit, ...], tuple[float, ...]]:
     goal_cells = {i: math.dist(centroid(c), goal) for i, c in enumerate(dec.cells) if goal in c}
     if not goal_cells:
         raise MissionError("", "objective.goal", "the goal is not a vertex of any cell")
-    _, prev = _dijkstra(dec, goal_cells)
+    dist, prev = _dijkstra(dec, goal_cells)
     exits: list[Exit] = []
     for i in range(len(dec.cells)):
         if i in goal_cells:
@@ -101,12 +122,13 @@ def _goal_exits(dec: Decomposition, goal: Point) -> tuple[Exit, ...]:
             exits.append(FaceExit(face, prev[i]))
         else:
             raise MissionError("", "map", f"cell {i} is not connected to the goal")
-    return tuple(exits)
+    return tuple(exits), tuple(dist[i] for i in range(len(dec.cells)))
 
 
-def _patrol_exits(dec: Decomposition, cycle: tuple[int, ...]) -> tuple[Exit, ...]:
+def _patrol_exits(dec: Decomposition,
+                  cycle: tuple[int, ...]) -> tuple[tuple[Exit, ...], tuple[float, ...]]:
     on_cycle = {c: 0.0 for c in cycle}
-    _, prev = _dijkstra(dec, on_cycle)
+    dist, prev = _dijkstra(dec, on_cycle)
     successor = {c: cycle[(k + 1) % len(cycle)] for k, c in enumerate(cycle)}
     exits: list[Exit] = []
     for i in range(len(dec.cells)):
@@ -116,7 +138,7 @@ def _patrol_exits(dec: Decomposition, cycle: tuple[int, ...]) -> tuple[Exit, ...
         face = face_between(dec, i, nxt)
         assert face is not None
         exits.append(FaceExit(face, nxt))
-    return tuple(exits)
+    return tuple(exits), tuple(dist[i] for i in range(len(dec.cells)))
 
 
 def _checked_cycle(dec: Decomposition, cells: tuple[int, ...], source: str) -> tuple[int, ...]:
