@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import statistics
 import sys
 import time
@@ -113,11 +114,130 @@ def _sim_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     help="simulated seconds allowed per start (default 300)")
     sp.add_argument("--seed", type=int, default=0, help="seed of starts and noise (default 0)")
     sp.add_argument("--plot", type=Path, metavar="PNG", help="draw the trajectories")
+    sp.add_argument("--log", type=Path, metavar="OUT.mcap",
+                    help="record every run (MCAP, for lpmav replay and Foxglove)")
     sp.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
     sp.set_defaults(func=cmd_sim)
 
 
-_EXTRA_PARSERS: list = []  # type: ignore[type-arg]
+_FLY_EXAMPLE = """\
+example:
+  python -m sitl_mock missions/building.yaml --link udpout:127.0.0.1:14550 &
+  lpmav fly missions/building.gains.json --link udp:127.0.0.1:14550 --on-goal land
+  lpmav fly office.gains.json --link tcp:127.0.0.1:5760 --no-arm --origin 2.0,-1.5,90
+exit status: 0 mission done (or stopped with Ctrl-C), 1 aborted by a failsafe, 2 bad arguments"""
+_DEMO_EXAMPLE = """\
+example:
+  lpmav demo                    # the building: three entrances, one exit
+  lpmav demo missions/patrol.yaml --flavor px4 --speedup 2"""
+
+
+def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    sp = sub.add_parser("fly", help="fly a gain table over MAVLink (ArduPilot or PX4)",
+                        description="The onboard loop: landmark fixes -> current cell -> "
+                        "u = K1 y + K2 v -> velocity setpoints to an ArduPilot (GUIDED) or PX4 "
+                        "(OFFBOARD) autopilot, with failsafes (stale fixes, lost heartbeat, "
+                        "pilot takeover, unexpected disarm or landing).",
+                        epilog=_FLY_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sp.add_argument("gains", type=Path, metavar="GAINS.json")
+    sp.add_argument("--link", required=True, metavar="CONN",
+                    help="pymavlink connection: udp:127.0.0.1:14550 (listen), udpout:HOST:PORT, "
+                    "tcp:HOST:PORT, /dev/ttyACM0,57600")
+    sp.add_argument("--log", type=Path, metavar="FLIGHT.mcap",
+                    help="flight log (default: flight-TIME.mcap in the current directory)")
+    sp.add_argument("--no-log", action="store_true", help="do not record the flight")
+    sp.add_argument("--fixes", choices=("mavlink", "pose"), default="mavlink",
+                    help="mavlink: LANDING_TARGET fixes (default); pose: from LOCAL_POSITION_NED "
+                    "and the table's landmark map (indoor positioning)")
+    sp.add_argument("--rate", type=_positive, default=20.0, metavar="HZ",
+                    help="control rate (default 20)")
+    sp.add_argument("--no-arm", action="store_true",
+                    help="attach to a vehicle the pilot has armed in GUIDED/OFFBOARD")
+    sp.add_argument("--on-goal", choices=("hold", "land"), default="hold",
+                    help="at the goal (or after --laps): hold position (default) or land")
+    sp.add_argument("--on-abort", choices=("hold", "land"), default="hold",
+                    help="after a failsafe: hold (default) or land")
+    sp.add_argument("--laps", type=_positive_int, metavar="N",
+                    help="patrol: stop after N laps (default: until Ctrl-C)")
+    sp.add_argument("--origin", type=_origin, default=_origin("0,0,0"), metavar="E,N[,YAW_DEG]",
+                    help="where the mission frame lies in the vehicle's local frame (default 0,0,0)")
+    sp.add_argument("--sysid", type=_positive_int, metavar="N",
+                    help="obey only this autopilot system id (default: the first autopilot heard)")
+    sp.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
+                    help="seconds to wait for a heartbeat (default 30)")
+    sp.add_argument("--fix-timeout", type=_positive, default=0.3, metavar="S",
+                    help="fixes older than this are stale (default 0.3 s)")
+    sp.add_argument("--arm-timeout", type=_positive, default=60.0, metavar="S",
+                    help="seconds to keep retrying a refused arm (default 60)")
+    sp.add_argument("--lost-timeout", type=_positive, default=3.0, metavar="S",
+                    help="hover this long on stale or lost fixes, then abort (default 3)")
+    sp.set_defaults(func=cmd_fly)
+
+
+def _demo_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    sp = sub.add_parser("demo", help="plan a shipped mission and fly it on the mock autopilot",
+                        description="The first command to run: plans a shipped mission, starts "
+                        "the mock autopilot (sitl_mock) on a free loopback port, flies the "
+                        "mission over MAVLink and prints where the log and pictures are.",
+                        epilog=_DEMO_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sp.add_argument("mission", type=Path, nargs="?", metavar="MISSION.yaml",
+                    help="a mission (default: the shipped building)")
+    sp.add_argument("--flavor", choices=("ardupilot", "px4"), default="ardupilot")
+    sp.add_argument("--start", metavar="X,Y", help="where the vehicle starts (default: the "
+                    "south-west entrance of the building, else the first cell's centroid)")
+    sp.add_argument("--speedup", type=_positive, default=2.0, metavar="K",
+                    help="run the mock's time K times faster (default 2)")
+    sp.add_argument("--out", type=Path, default=Path("lpmav-demo"), metavar="DIR",
+                    help="where to write the table, pictures and log (default ./lpmav-demo)")
+    sp.set_defaults(func=cmd_demo)
+
+
+_REPLAY_EXAMPLE = """\
+example:
+  lpmav replay lpmav-20260101-120000.mcap --check
+  lpmav replay sim.mcap --plot sim.png --csv sim.csv
+exit status: 0 ok (with --check: every command identical), 1 --check found a difference,
+2 the log cannot be read"""
+
+
+def _replay_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    sp = sub.add_parser("replay", help="summarise a flight or simulation log; re-check its commands",
+                        description="Read an MCAP log of 'lpmav fly' or 'lpmav sim --log' (also "
+                        "one cut short by a crash) and summarise it. --check re-runs the "
+                        "controller from the stored gain table on the recorded inputs and "
+                        "compares every command.", epilog=_REPLAY_EXAMPLE,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sp.add_argument("log", type=Path, metavar="LOG.mcap")
+    sp.add_argument("--check", action="store_true", help="re-run the controller on the recorded "
+                    "inputs; exit 1 unless every command is identical")
+    sp.add_argument("--plot", type=Path, metavar="PNG",
+                    help="draw the trajectory by cell and the events; speed and distance to goal")
+    sp.add_argument("--csv", type=Path, metavar="CSV",
+                    help="write the commands and states, one row per control step")
+    sp.set_defaults(func=cmd_replay)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from . import replay
+    progress = _Progress(f"reading {args.log.name}")
+    try:
+        text, status = replay.report(args.log, check_commands=args.check, plot_path=args.plot,
+                                     csv_path=args.csv, progress=progress)
+    finally:
+        progress.close()
+    print(text)
+    return status
+
+
+_EXTRA_PARSERS: list = [_fly_parser, _demo_parser, _replay_parser]  # type: ignore[type-arg]
+
+
+def _origin(text: str) -> object:
+    from .frames import parse_origin
+    try:
+        return parse_origin(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _positive_int(text: str) -> int:
@@ -279,4 +399,157 @@ def cmd_sim(args: argparse.Namespace) -> int:
         sim_figure(table, world.cells, [(r.p, r.success) for r in runs], args.plot,
                    title=f"{table.mission} in {world.name}: {len(ok)}/{len(runs)}",
                    goal=world.goal)
+    if args.log is not None:
+        from . import simlog
+        simlog.record_sim(args.log, table, world, runs, options, ["lpmav", *sys.argv[1:]])
     return 0 if len(ok) == len(runs) else 1
+
+
+# --- fly --------------------------------------------------------------------------------------
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from . import gains
+    from .fly import Flight, FlyOptions
+    from .link import Link
+
+    table = gains.load(args.gains)
+    options = FlyOptions(rate_hz=args.rate, fixes=args.fixes, no_arm=args.no_arm,
+                         on_goal=args.on_goal, on_abort=args.on_abort, laps=args.laps,
+                         origin=args.origin, sysid=args.sysid,
+                         connect_timeout_s=args.connect_timeout, fix_max_age_s=args.fix_timeout,
+                         arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout)
+    recorder = None
+    log_path = None
+    if not args.no_log:
+        from . import log as flight_log
+        start_ns = time.time_ns()
+        log_path = args.log or flight_log.default_path(start_ns)
+        from .control import GOAL_TOLERANCE_M, HYSTERESIS_M
+        recorder = flight_log.Recorder(
+            log_path, table, period_s=1.0 / args.rate, hysteresis_m=HYSTERESIS_M,
+            goal_tolerance_m=GOAL_TOLERANCE_M, start_ns=start_ns,
+            metadata={**flight_log.flight_metadata(link=args.link, autopilot="detected at connect",
+                                                   argv=["lpmav", *sys.argv[1:]],
+                                                   start_ns=start_ns),
+                      "fix_timeout_s": f"{args.fix_timeout:g}"},
+            gains_json=args.gains.read_bytes())
+    tty = sys.stdout.isatty()
+    status = _StatusLine() if tty else None
+    say = status.say if status is not None else _say
+    link = Link(args.link, tap=_tap(recorder) if recorder is not None else None)
+    flight = Flight(table, link, options, say=say, status=status, recorder=recorder)
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a kill ends like Ctrl-C: hover, hold
+    try:
+        outcome = flight.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if status is not None:
+            status.clear()
+        link.close()
+    ignored = link.stats.ignored
+    if ignored:
+        say("ignored: " + ", ".join(f"{n} {why}" for why, n in sorted(ignored.items())))
+    if recorder is not None:
+        recorder.close(outcome.reason, level="info" if outcome.status == 0 else "error")
+    where = f"; log {log_path}" if log_path else ""
+    print(f"{'done' if outcome.status == 0 else 'aborted'}: {outcome.reason} "
+          f"({flight.sent_setpoints} setpoints){where}")
+    return outcome.status
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _tap(recorder: object):  # type: ignore[no-untyped-def]
+    def tap(direction: str, msg: object, raw: bytes) -> None:
+        recorder.mavlink(time.time_ns(), direction, msg.get_msgId(),  # type: ignore[attr-defined]
+                         msg.get_srcSystem(), msg.get_srcComponent(), raw)  # type: ignore[attr-defined]
+    return tap
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+class _StatusLine:
+    """One status line refreshed in place on a terminal; events print above it."""
+
+    def __init__(self) -> None:
+        self.shown = False
+
+    def __call__(self, text: str) -> None:
+        sys.stdout.write("\r\x1b[2K" + text)
+        sys.stdout.flush()
+        self.shown = True
+
+    def say(self, text: str) -> None:
+        self.clear()
+        print(text, flush=True)
+
+    def clear(self) -> None:
+        if self.shown:
+            sys.stdout.write("\r\x1b[2K")
+            sys.stdout.flush()
+            self.shown = False
+
+
+# --- demo -------------------------------------------------------------------------------------
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import socket
+    import subprocess
+
+    from . import gains, mission, plan
+    from .geometry import decompose
+
+    shipped = Path(__file__).resolve().parent.parent / "missions"
+    path = args.mission or shipped / "building.yaml"
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    m = mission.load(path)
+    print(f"1/3 planning {path} ...")
+    result = plan.plan(m)
+    table_path = out / f"{m.name}.gains.json"
+    gains.save(result.table, table_path)
+    world = out / f"{m.name}.world.yaml"
+    _write_yaml(world, plan.export_cells(m, decompose(m)))
+    from .plot import plan_figure
+    plan_figure(result.table, out / f"{m.name}.cells.png")
+    print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    start = args.start or ("1.5,1.5" if m.name == "building" and args.mission is None else None)
+    truth = out / "truth.csv"
+    cmd = [sys.executable, "-m", "sitl_mock", str(world), "--link", f"udpout:127.0.0.1:{port}",
+           "--flavor", args.flavor, "--speedup", f"{args.speedup:g}", "--truth", str(truth)]
+    if start:
+        cmd += ["--start", start]
+    print(f"2/3 starting the mock autopilot ({args.flavor}) on udp 127.0.0.1:{port} ...")
+    mock = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log_path = out / f"{m.name}.flight.mcap"
+    try:
+        print("3/3 flying (Ctrl-C stops and holds) ...")
+        status = main(["fly", str(table_path), "--link", f"udp:127.0.0.1:{port}",
+                       "--log", str(log_path), "--on-goal", "land", "--connect-timeout", "20"]
+                      + (["--laps", "1"] if not isinstance(m.objective, mission.Goal) else []))
+    finally:
+        mock.terminate()
+        try:
+            _, err = mock.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            mock.kill()
+            _, err = mock.communicate()
+    if mock.returncode not in (0, -15) and err.strip():
+        print(f"mock autopilot: {err.strip().splitlines()[-1]}", file=sys.stderr)
+    picture = out / f"{m.name}.flight.png"
+    try:
+        from . import replay
+        flight = replay.read(log_path)
+        replay.plot(flight, picture)
+        print(f"flight log {log_path} (open it in Foxglove, or: lpmav replay {log_path}); "
+              f"picture {picture}; true trajectory {truth}")
+    except LpmavError as e:
+        print(f"flight log {log_path} could not be read back: {e}", file=sys.stderr)
+    return status

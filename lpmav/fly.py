@@ -1,0 +1,586 @@
+"""The onboard loop (``lpmav fly``): fixes -> ``Controller.step`` -> velocity setpoints, with failsafes.
+
+A flight is sequenced as: connect and wait for the autopilot's heartbeat; ask for the telemetry
+rates; start (ArduPilot: GUIDED, arm, take off; PX4: stream setpoints, arm, OFFBOARD, climb),
+or with ``no_arm`` wait for the pilot to have done so; then loop at ``rate_hz``. Every setpoint
+comes from fixes no older than ``fix_max_age_s``; otherwise the loop commands zero velocity
+(hover) and, after ``lost_abort_s``, aborts. Rates and timeouts are measured on the wall clock
+passed in (``clock``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+from . import frames
+from .control import Command, Controller
+from .gains import GainTable, PatrolObjective
+from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mav, mode_name
+
+Say = Callable[[str], None]
+
+
+@dataclass(frozen=True, slots=True)
+class FlyOptions:
+    """What the operator chose; times in seconds of wall clock."""
+
+    rate_hz: float = 20.0
+    fixes: Literal["mavlink", "pose"] = "mavlink"
+    no_arm: bool = False
+    on_goal: Literal["hold", "land"] = "hold"
+    on_abort: Literal["hold", "land"] = "hold"
+    laps: int | None = None
+    origin: frames.Origin = frames.Origin()
+    sysid: int | None = None
+    connect_timeout_s: float = 30.0
+    heartbeat_timeout_s: float = 3.0
+    fix_max_age_s: float = 0.3
+    lost_abort_s: float = 3.0
+    arm_timeout_s: float = 60.0
+    takeoff_timeout_s: float = 60.0
+    goal_hold_s: float = 1.0
+    goal_speed_m_s: float = 0.15
+    pilot_wait_s: float = 120.0
+    land_timeout_s: float = 60.0
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """How the flight ended: the exit status (0 done, 1 aborted) and why."""
+
+    status: int
+    reason: str
+
+
+class Recorder(Protocol):
+    """What the loop records (lpmav.log.Recorder implements it)."""
+
+    def fixes(self, t_ns: int, fixes: dict[int, tuple[float, float]],
+              ages_s: dict[int, float]) -> None: ...
+    def control(self, t_ns: int, inputs_fixes: dict[int, tuple[float, float]],
+                inputs_velocity: tuple[float, float] | None, cmd: Command,
+                sent: tuple[float, float, float] | None) -> None: ...
+    def state(self, t_ns: int, position_enu: tuple[float, float, float],
+              velocity_enu: tuple[float, float, float], attitude_rpy: tuple[float, float, float],
+              mode: str, armed: bool) -> None: ...
+    def event(self, t_ns: int, kind: str, text: str, level: str = "info") -> None: ...
+
+
+class Aborted(Exception):
+    """Raised inside the loop to end the flight: ``status`` 1 unless the operator stopped it."""
+
+    def __init__(self, reason: str, *, status: int = 1, recover: bool = True) -> None:
+        super().__init__(reason)
+        self.reason, self.status, self.recover = reason, status, recover
+
+
+@dataclass
+class Telemetry:
+    """The vehicle as the link reports it (local NED as received, and its mission-frame view)."""
+
+    flavor: Flavor | None = None
+    sysid: int = 0
+    compid: int = 0
+    mode: str = "?"
+    armed: bool = False
+    heartbeat_t: float = -math.inf
+    heartbeats: int = 0
+    position_ned: tuple[float, float, float] | None = None
+    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_t: float = -math.inf
+    attitude: tuple[float, float, float] | None = None
+    landed_state: int = 0
+    fixes: dict[int, tuple[tuple[float, float], float]] = field(default_factory=dict)
+    acks: dict[int, tuple[int, float]] = field(default_factory=dict)
+    texts: list[str] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def altitude_m(self) -> float | None:
+        return -self.position_ned[2] if self.position_ned is not None else None
+
+
+class Flight:
+    """One flight of a gain table over a link. ``run()`` returns the Outcome."""
+
+    def __init__(self, table: GainTable, link: Link, options: FlyOptions = FlyOptions(), *,
+                 clock: Callable[[], float] = time.monotonic, say: Say = print,
+                 status: Say | None = None, recorder: Recorder | None = None) -> None:
+        self.table, self.link, self.o = table, link, options
+        self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
+        self.period_s = 1.0 / options.rate_hz
+        self.ctl = Controller(table, self.period_s)
+        self.tm = Telemetry()
+        self.altitude_m = table.params.altitude
+        self.started = clock()
+        self.last_heartbeat_sent = -math.inf
+        self.sent_setpoints = 0
+        self.overruns = 0
+        self.flying = False
+        self.airborne = False
+        self.streaming = False  # send hover setpoints while waiting (PX4 start and stops)
+        self._last_stream = -math.inf
+        self._landmarks = {i: p for i, p in enumerate(table.landmarks)}
+        self._last_status = -math.inf
+        self._cycle = table.objective.cycle if isinstance(table.objective, PatrolObjective) else ()
+
+    # --- running ----------------------------------------------------------------------------
+
+    def run(self) -> Outcome:
+        """Connect, start, fly the mission and finish; every ending is an Outcome."""
+        try:
+            self._connect()
+            self._start()
+            outcome = self._mission()
+            return self._finish(outcome)
+        except Aborted as e:
+            self._event("failsafe" if e.status else "operator", e.reason,
+                        "error" if e.status else "info")
+            if e.recover and self.tm.flavor is not None and self.flying:
+                self._recover()
+            return Outcome(e.status, e.reason)
+        except KeyboardInterrupt:
+            self._event("operator", "stopped by operator (Ctrl-C): hover and hold")
+            if self.tm.flavor is not None and self.flying:
+                self._recover(land=False)
+            return Outcome(0, "stopped by operator")
+
+    def _connect(self) -> None:
+        deadline = self.clock() + self.o.connect_timeout_s
+        self.say(f"waiting for an autopilot heartbeat on {self.link.url} ...")
+        while self.tm.flavor is None:
+            if self.clock() > deadline:
+                raise Aborted(f"no autopilot heartbeat on {self.link.url} within "
+                              f"{self.o.connect_timeout_s:g} s", recover=False)
+            self._pump(0.1)
+        self.link.target_system, self.link.target_component = self.tm.sysid, self.tm.compid
+        for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, max(20.0, self.o.rate_hz)),
+                           (mav.MAVLINK_MSG_ID_ATTITUDE, 20.0),
+                           (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
+                           (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)):
+            self.link.set_message_interval(msg_id, hz)
+        self._pump(0.5)
+        name = {"ardupilot": "ArduPilot", "px4": "PX4"}[self.tm.flavor or "px4"]
+        pos = "valid" if self.tm.position_ned is not None else "not valid yet"
+        self._event("connected", f"{name} (system {self.tm.sysid}), mode {self.tm.mode}, "
+                    f"{'armed' if self.tm.armed else 'disarmed'}, position {pos}")
+
+    def _start(self) -> None:
+        assert self.tm.flavor is not None
+        want = guided_mode(self.tm.flavor)
+        if self.o.no_arm:
+            self._wait_for_pilot(want)
+            return
+        if self.tm.flavor == "px4":
+            # PX4 enters OFFBOARD only while setpoints stream, and may switch to it disarmed
+            self.streaming = True
+            self._pump(1.2)
+            self._request_mode(want)
+            self._arm()
+            self.flying = True
+            self._climb()
+        else:
+            self._request_mode(want)
+            self._arm()
+            self.flying = True
+            self._command_ack(mav.MAV_CMD_NAV_TAKEOFF, lambda: self.link.takeoff(self.altitude_m))
+            self._climb()
+
+    def _wait_for_pilot(self, want: str) -> None:
+        self.say(f"--no-arm: waiting for the pilot to arm and switch to {want} ...")
+        deadline = self.clock() + self.o.pilot_wait_s
+        while not (self.tm.armed and self.tm.mode == want):
+            if self.clock() > deadline:
+                raise Aborted(f"the vehicle was not armed in {want} within "
+                              f"{self.o.pilot_wait_s:g} s", recover=False)
+            self.streaming = self.tm.flavor == "px4"  # PX4 enters OFFBOARD only on a stream
+            self._pump(self.period_s)
+        self.flying = True
+        self._event("start", f"vehicle armed in {want} by the pilot")
+        self._climb()
+
+    def _arm(self) -> None:
+        deadline = self.clock() + self.o.arm_timeout_s
+        while not self.tm.armed:
+            result = self._command_ack(mav.MAV_CMD_COMPONENT_ARM_DISARM, self.link.arm,
+                                       accept_failure=True)
+            if self.tm.armed or result == mav.MAV_RESULT_ACCEPTED:
+                self._pump_until(lambda: self.tm.armed, 2.0)
+                if self.tm.armed:
+                    break
+            why = self.tm.texts[-1] if self.tm.texts else "no reason given"
+            if result not in (mav.MAV_RESULT_TEMPORARILY_REJECTED, mav.MAV_RESULT_DENIED,
+                              mav.MAV_RESULT_FAILED, None, mav.MAV_RESULT_ACCEPTED):
+                raise Aborted(f"arming refused ({_result(result)}): {why}", recover=False)
+            if self.clock() > deadline:
+                raise Aborted(f"arming refused for {self.o.arm_timeout_s:g} s: {why}",
+                              recover=False)
+            self.say(f"arming refused ({_result(result)}: {why}); retrying")
+            self._pump(1.0)
+        self._event("armed", "vehicle armed")
+
+    def _request_mode(self, name: str) -> None:
+        assert self.tm.flavor is not None
+        flavor = self.tm.flavor
+        for _ in range(5):
+            if self.tm.mode == name:
+                break
+            self._command_ack(mav.MAV_CMD_DO_SET_MODE, lambda: self.link.set_mode(flavor, name),
+                              accept_failure=True)
+            self._pump_until(lambda: self.tm.mode == name, 1.5)
+        if self.tm.mode != name:
+            why = self.tm.texts[-1] if self.tm.texts else "no reason given"
+            raise Aborted(f"the autopilot did not enter {name}: {why}", recover=self.flying)
+        self._event("mode", f"mode {name}")
+
+    def _climb(self) -> None:
+        deadline = self.clock() + self.o.takeoff_timeout_s
+        target = 0.9 * self.altitude_m
+        while (self.tm.altitude_m or 0.0) < target:
+            if self.clock() > deadline:
+                raise Aborted(f"did not reach {self.altitude_m:g} m within "
+                              f"{self.o.takeoff_timeout_s:g} s")
+            self._check_vehicle()
+            self._pump(self.period_s)  # PX4 climbs on the stream; ArduPilot on its takeoff
+        self.airborne = True
+        self._event("airborne", f"at {self.tm.altitude_m:.2f} m")
+
+    # --- the mission loop ---------------------------------------------------------------------
+
+    def _mission(self) -> str:
+        period = self.period_s
+        next_t = self.clock()
+        lost_since: float | None = None
+        goal_since: float | None = None
+        laps = _LapCounter(self._cycle)
+        last_cell: int | None = None
+        self.streaming = False  # from here every setpoint is the loop's own
+        while True:
+            self._pump_to(next_t, stream=False)
+            now = self.clock()
+            next_t += period
+            if next_t < now:  # we overran: skip the missed ticks rather than burst
+                self.overruns += 1
+                next_t = now + period
+            self._check_vehicle()
+            fixes, ages = self._fresh_fixes(now)
+            velocity = self._velocity(now)
+            cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
+            ok = cmd.status in ("ok", "goal") and (self.table.order == 1 or velocity is not None)
+            sent = self._send_command(cmd) if ok else self._send_hover()
+            self._record(now, fixes, ages, velocity, cmd, sent)
+            if cmd.cell != last_cell and cmd.cell is not None:
+                self._event("cell", f"cell {cmd.cell}" + (f" (from {last_cell})"
+                                                          if last_cell is not None else ""))
+                if laps.update(cmd.cell) and self.o.laps is not None and laps.laps >= self.o.laps:
+                    return f"completed {laps.laps} lap(s)"
+                last_cell = cmd.cell
+            if not ok:
+                lost_since = now if lost_since is None else lost_since
+                if now - lost_since > self.o.lost_abort_s:
+                    raise Aborted(f"fixes {'stale' if cmd.status == 'stale' else 'lost'} for "
+                                  f"{now - lost_since:.1f} s: abort")
+                if lost_since == now:
+                    self._event("failsafe", f"fixes {cmd.status}: hovering", "warning")
+            elif lost_since is not None:
+                self._event("failsafe", f"fixes back after {now - lost_since:.1f} s: resuming")
+                lost_since = None
+            speed = math.hypot(*self._velocity_or_zero(now))
+            if cmd.status == "goal" and speed < self.o.goal_speed_m_s:
+                goal_since = now if goal_since is None else goal_since
+                if now - goal_since >= self.o.goal_hold_s:
+                    return "goal reached"
+            else:
+                goal_since = None
+            self._show(cmd, ages, speed)
+
+    def _send_command(self, cmd: Command) -> tuple[float, float, float]:
+        """The command as a local-NED velocity setpoint, altitude held, limits enforced again."""
+        lim = self.table.params.u_max if self.table.order == 1 else (self.table.params.v_max or 0)
+        ve = min(lim, max(-lim, cmd.velocity[0]))
+        vn = min(lim, max(-lim, cmd.velocity[1]))
+        north, east = frames.mission_velocity_to_ned((ve, vn), self.o.origin)
+        accel = None
+        if cmd.accel is not None:
+            an, ae = frames.mission_velocity_to_ned(cmd.accel, self.o.origin)
+            accel = (an, ae, 0.0)
+        v = (north, east, self._vertical())
+        self.link.velocity_setpoint(self._boot_ms(), v, accel)
+        self.sent_setpoints += 1
+        self._last_stream = self.clock()
+        return v
+
+    def _send_hover(self) -> tuple[float, float, float]:
+        v = (0.0, 0.0, self._vertical())
+        self.link.velocity_setpoint(self._boot_ms(), v)
+        self.sent_setpoints += 1
+        self._last_stream = self.clock()
+        return v
+
+    def _vertical(self) -> float:
+        """Down velocity that holds the mission altitude (a proportional loop, +-0.5 m/s)."""
+        alt = self.tm.altitude_m
+        if alt is None or self.clock() - self.tm.position_t > 1.0:
+            return 0.0
+        return max(-0.5, min(0.5, -(self.altitude_m - alt)))
+
+    def _fresh_fixes(self, now: float) -> tuple[dict[int, tuple[float, float]], dict[int, float]]:
+        if self.o.fixes == "pose":
+            return self._pose_fixes(now)
+        fixes, ages = {}, {}
+        for lid, (fix, t) in self.tm.fixes.items():
+            age = now - t
+            if age <= self.o.fix_max_age_s:
+                fixes[lid], ages[lid] = fix, age
+        return fixes, ages
+
+    def _pose_fixes(self, now: float) -> tuple[dict[int, tuple[float, float]], dict[int, float]]:
+        """Fixes from LOCAL_POSITION_NED and the table's landmark map (indoor positioning)."""
+        if self.tm.position_ned is None or now - self.tm.position_t > self.o.fix_max_age_s:
+            return {}, {}
+        n, e, _ = self.tm.position_ned
+        p = frames.ned_position_to_mission(n, e, self.o.origin)
+        age = now - self.tm.position_t
+        fixes = {i: (q[0] - p[0], q[1] - p[1]) for i, q in self._landmarks.items()}
+        return fixes, {i: age for i in fixes}
+
+    def _velocity(self, now: float) -> tuple[float, float] | None:
+        if now - self.tm.position_t > self.o.fix_max_age_s:
+            return None
+        n, e, _ = self.tm.velocity_ned
+        return frames.ned_velocity_to_mission(n, e, self.o.origin)
+
+    def _velocity_or_zero(self, now: float) -> tuple[float, float]:
+        return self._velocity(now) or (0.0, 0.0)
+
+    # --- failsafes and endings ----------------------------------------------------------------
+
+    def _check_vehicle(self) -> None:
+        now = self.clock()
+        assert self.tm.flavor is not None
+        if now - self.tm.heartbeat_t > self.o.heartbeat_timeout_s:
+            raise Aborted(f"heartbeat lost for {now - self.tm.heartbeat_t:.1f} s: abort")
+        want = guided_mode(self.tm.flavor)
+        if self.flying and self.tm.mode != want:
+            raise Aborted(f"pilot took over (mode {self.tm.mode}): stopped sending",
+                          recover=False)
+        if self.flying and not self.tm.armed:
+            raise Aborted("the vehicle disarmed unexpectedly", recover=False)
+        if self.airborne and self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+            raise Aborted("the vehicle landed unexpectedly", recover=False)
+
+    def _finish(self, reason: str) -> Outcome:
+        assert self.tm.flavor is not None
+        self._event("done", reason)
+        if self.o.on_goal == "land":
+            self._land()
+            return Outcome(0, reason + "; landed")
+        self.streaming = True  # hover until the holding mode takes over
+        self._request_mode(hold_mode(self.tm.flavor))
+        self.streaming = False
+        return Outcome(0, reason + f"; holding in {self.tm.mode}")
+
+    def _recover(self, *, land: bool | None = None) -> None:
+        """Abort: hover, switch to the holding mode, and land if the operator asked."""
+        assert self.tm.flavor is not None
+        try:
+            self.streaming = True
+            self._pump(3 * self.period_s)
+            self._request_mode(hold_mode(self.tm.flavor))
+            self.streaming = False
+            if land if land is not None else self.o.on_abort == "land":
+                self._land()
+        except Aborted as e:
+            self.say(f"warning: recovery incomplete: {e.reason}")
+
+    def _land(self) -> None:
+        self.airborne = False  # landing is now expected
+        self.streaming = False
+        self._event("land", "landing")
+        self.link.land()
+        self._pump_until(lambda: self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+                         or not self.tm.armed, self.o.land_timeout_s)
+        if self.tm.armed and self.tm.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
+            self.say(f"warning: not landed after {self.o.land_timeout_s:g} s")
+        else:
+            self._event("landed", "landed" + ("" if self.tm.armed else " and disarmed"))
+
+    # --- messages -----------------------------------------------------------------------------
+
+    def _pump(self, duration_s: float) -> None:
+        """Process messages for a while."""
+        self._pump_to(self.clock() + duration_s)
+
+    def _pump_to(self, deadline: float, *, stream: bool = True) -> None:
+        while True:
+            self._handle_all()
+            now = self.clock()
+            if now - self.last_heartbeat_sent >= 1.0:
+                self.link.heartbeat()
+                self.last_heartbeat_sent = now
+            if stream and self.streaming and now - self._last_stream >= self.period_s:
+                self._send_hover()
+            left = deadline - now
+            if left <= 0:
+                return
+            self.link.wait_readable(min(left, 0.05))
+
+    def _pump_until(self, done: Callable[[], bool], timeout_s: float) -> None:
+        deadline = self.clock() + timeout_s
+        while not done() and self.clock() < deadline:
+            self._pump(min(0.05, self.period_s))
+
+
+    def _command_ack(self, command: int, send: Callable[[], None], *,
+                     accept_failure: bool = False, timeout_s: float = 1.5) -> int | None:
+        """Send a command and wait for its COMMAND_ACK; returns the result (None: no ack)."""
+        self.tm.acks.pop(command, None)
+        send()
+        self._pump_until(lambda: command in self.tm.acks, timeout_s)
+        result = self.tm.acks.get(command, (None, 0.0))[0]
+        if result not in (None, mav.MAV_RESULT_ACCEPTED) and not accept_failure:
+            why = self.tm.texts[-1] if self.tm.texts else ""
+            raise Aborted(f"command {_command(command)} refused ({_result(result)}) {why}".strip(),
+                          recover=self.flying)
+        return result
+
+    def _handle_all(self) -> None:
+        now = self.clock()
+        for msg in self.link.receive():
+            self._handle(msg, now)
+
+    def _handle(self, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if self.tm.flavor is None:
+            if kind == "HEARTBEAT" and flavor_of(msg) is not None and (
+                    self.o.sysid is None or src == self.o.sysid):
+                self.tm.flavor = flavor_of(msg)
+                self.tm.sysid, self.tm.compid = src, comp
+            else:
+                return
+        if src != self.tm.sysid or comp != self.tm.compid:
+            self.link.stats.count("from another system or component")
+            return
+        if kind == "HEARTBEAT":
+            self._heartbeat(msg, now)
+        elif kind == "LOCAL_POSITION_NED":
+            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            if all(math.isfinite(v) for v in values):
+                self.tm.position_ned = (msg.x, msg.y, msg.z)
+                self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
+                self.tm.position_t = now
+                self._record_state(now)
+            else:
+                self.link.stats.count("non-finite LOCAL_POSITION_NED")
+        elif kind == "ATTITUDE":
+            if all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
+                self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
+        elif kind == "EXTENDED_SYS_STATE":
+            self.tm.landed_state = msg.landed_state
+        elif kind == "LANDING_TARGET":
+            self._fix(msg, now)
+        elif kind == "COMMAND_ACK":
+            self.tm.acks[msg.command] = (msg.result, now)
+        elif kind == "STATUSTEXT":
+            text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
+            self.tm.texts.append(text)
+            del self.tm.texts[:-20]
+            self._event("autopilot", text, "warning" if msg.severity <= 4 else "info")
+
+    def _heartbeat(self, msg: Any, now: float) -> None:
+        assert self.tm.flavor is not None
+        mode = mode_name(self.tm.flavor, msg.custom_mode)
+        armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        if self.tm.heartbeats and (mode != self.tm.mode or armed != self.tm.armed):
+            self._event("vehicle", f"mode {mode}, {'armed' if armed else 'disarmed'}")
+        self.tm.mode, self.tm.armed = mode, armed
+        self.tm.heartbeat_t = now
+        self.tm.heartbeats += 1
+
+    def _fix(self, msg: Any, now: float) -> None:
+        yaw = self.tm.attitude[2] if self.tm.attitude is not None else None
+        decoded = decode_fix(msg, self.o.origin, yaw)
+        if isinstance(decoded, str):
+            self.link.stats.count(f"fix rejected: {decoded}")
+            return
+        if not 0 <= decoded.landmark < len(self.table.landmarks):
+            self.link.stats.count("fix of an unknown landmark id")
+            return
+        self.tm.fixes[decoded.landmark] = (decoded.fix, now)
+
+    # --- output -------------------------------------------------------------------------------
+
+    def _event(self, kind: str, text: str, level: str = "info") -> None:
+        self.say(f"{kind}: {text}" if kind not in ("autopilot",) else f"autopilot says: {text}")
+        if self.rec is not None and kind not in ("cell", "vehicle"):  # the recorder derives those
+            self.rec.event(time.time_ns(), kind, text, level)
+
+    def _record(self, now: float, fixes: dict[int, tuple[float, float]], ages: dict[int, float],
+                velocity: tuple[float, float] | None, cmd: Command,
+                sent: tuple[float, float, float]) -> None:
+        if self.rec is None:
+            return
+        t = time.time_ns()
+        self.rec.fixes(t, fixes, ages)
+        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent)
+
+    def _record_state(self, now: float) -> None:
+        if self.rec is None or self.tm.position_ned is None:
+            return
+        n, e, d = self.tm.position_ned
+        p = frames.ned_position_to_mission(n, e, self.o.origin)
+        vn, ve, vd = self.tm.velocity_ned
+        v = frames.ned_velocity_to_mission(vn, ve, self.o.origin)
+        roll, pitch, yaw = self.tm.attitude or (0.0, 0.0, 0.0)
+        # the log's attitude is FLU in the mission frame: yaw from mission east, counter-clockwise
+        flu = (roll, -pitch, math.pi / 2 - yaw - self.o.origin.yaw_rad)
+        self.rec.state(time.time_ns(), (p[0], p[1], -d), (v[0], v[1], -vd), flu, self.tm.mode,
+                       self.tm.armed)
+
+    def _show(self, cmd: Command, ages: dict[int, float], speed: float) -> None:
+        if self.status_line is None or self.clock() - self._last_status < 0.2:
+            return
+        self._last_status = self.clock()
+        age = min(ages.values()) if ages else math.inf
+        dist = f"{cmd.exit_distance_m:5.2f} m" if cmd.exit_distance_m is not None else "  -   "
+        self.status_line(f"cell {cmd.cell if cmd.cell is not None else '-':>4} | exit {dist} | "
+                         f"{speed:4.2f} m/s | fix age {age:4.2f} s | {self.tm.mode} | {cmd.status}")
+
+    def _boot_ms(self) -> int:
+        return int((self.clock() - self.started) * 1000)
+
+
+class _LapCounter:
+    """Counts laps of the patrol cycle from the controller's cell transitions."""
+
+    def __init__(self, cycle: tuple[int, ...]) -> None:
+        self.next = {c: cycle[(k + 1) % len(cycle)] for k, c in enumerate(cycle)}
+        self.n = len(cycle)
+        self.steps = 0
+        self.last: int | None = None
+
+    @property
+    def laps(self) -> int:
+        return self.steps // self.n if self.n else 0
+
+    def update(self, cell: int) -> bool:
+        counted = self.last is not None and self.next.get(self.last) == cell
+        self.steps += counted
+        self.last = cell
+        return counted and self.steps % self.n == 0
+
+
+def _result(result: int | None) -> str:
+    if result is None:
+        return "no answer"
+    entry = mav.enums["MAV_RESULT"].get(result)
+    return entry.name.replace("MAV_RESULT_", "") if entry else str(result)
+
+
+def _command(command: int) -> str:
+    entry = mav.enums["MAV_CMD"].get(command)
+    return entry.name.replace("MAV_CMD_", "") if entry else str(command)

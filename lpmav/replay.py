@@ -1,0 +1,892 @@
+"""``lpmav replay``: read a flight or simulation log, summarise it, re-check it, plot it, export it.
+
+Pure functions returning values; the only I/O is ``read`` (the log), ``write_csv`` and ``plot``.
+The log is read by a linear scan of its records (no summary, no index), so a file whose recorder
+was killed reads up to its last complete chunk, and is reported as truncated.
+
+``check`` re-runs ``lpmav.control.Controller`` from the gain table stored in the log, with the
+controller parameters stored in its metadata, on the recorded inputs of every step, in order, and
+compares every field of the recorded command: the loop is deterministic, so they must be equal.
+"""
+from __future__ import annotations
+
+import bisect
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import struct
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from . import log as L
+from .control import Command, Controller
+from .errors import GainsError, LogError
+from .gains import GainTable, GoalObjective, from_dict
+
+Progress = Callable[[int, int], None]
+Fix = tuple[float, float]
+Point = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+_NS = 1e-9
+
+
+# --- values -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class ControlRecord:
+    """One recorded ``Controller.step``: its inputs (in the order given), command, setpoint."""
+
+    t_ns: int
+    run: int
+    step: int
+    reset: bool
+    fixes: tuple[tuple[int, Fix], ...]
+    velocity: Fix | None
+    command: Command
+    sent: Vec3 | None  # (v_north, v_east, v_down) m/s
+
+
+@dataclass(frozen=True, slots=True)
+class StateRecord:
+    """Vehicle state, mission frame: ENU m and m/s; roll, pitch, yaw rad (NaN if unknown)."""
+
+    t_ns: int
+    run: int
+    position: Vec3
+    velocity: Vec3
+    attitude: Vec3
+    mode: str
+    armed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class FixesRecord:
+    """Fixes as received: (landmark id, d_east, d_north, age_s)."""
+
+    t_ns: int
+    run: int
+    fixes: tuple[tuple[int, float, float, float], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class EventRecord:
+    """An event (mode, cell, status, armed, failsafe, statustext, outcome, end, ...)."""
+
+    t_ns: int
+    run: int
+    kind: str
+    level: str
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class Flight:
+    """Everything ``replay`` uses from one log. Records are in file (= time) order."""
+
+    source: str
+    metadata: tuple[tuple[str, str], ...]
+    end_metadata: tuple[tuple[str, str], ...]
+    table: GainTable | None
+    gains_json: bytes | None
+    mission_yaml: bytes | None
+    world_cells: tuple[tuple[Point, ...], ...] | None
+    world_goal: Point | None
+    controls: tuple[ControlRecord, ...]
+    states: tuple[StateRecord, ...]
+    fixes: tuple[FixesRecord, ...]
+    events: tuple[EventRecord, ...]
+    setpoint_frames: tuple[int, ...]  # times of SET_POSITION_TARGET_LOCAL_NED frames sent
+    counts: tuple[tuple[str, int], ...]
+    truncated: bool
+    problem: str | None  # why the scan stopped before the end of a finished file
+    size_bytes: int
+
+    def meta(self, key: str, default: str | None = None) -> str | None:
+        """A value of the ``lpmav`` metadata."""
+        return dict(self.metadata).get(key, default)
+
+    @property
+    def kind(self) -> str:
+        """``fly`` or ``sim``."""
+        return self.meta("kind") or "fly"
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+class _Collector:
+    """Accumulates a scan; decodes the messages replay uses and counts the others."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.attachments: dict[str, bytes] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.counts: dict[str, int] = {}
+        self.controls: list[ControlRecord] = []
+        self.states: list[StateRecord] = []
+        self.fixes: list[FixesRecord] = []
+        self.events: list[EventRecord] = []
+        self.setpoint_frames: list[int] = []
+        self.footer = False
+
+    def add(self, record: object) -> None:
+        if isinstance(record, Message):
+            self.message(record)
+        elif isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Attachment):
+            self.attachments[record.name] = record.data
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Footer):
+            self.footer = True
+
+    def message(self, m: Message) -> None:
+        channel = self.channels.get(m.channel_id)
+        if channel is None:
+            raise LogError(self.source, f"message on unknown channel {m.channel_id}")
+        topic = channel.topic
+        n = self.counts.get(topic, 0)
+        self.counts[topic] = n + 1
+        decode = _DECODERS.get(topic)
+        if decode is None:
+            return
+        try:
+            decode(self, m.log_time, json.loads(m.data))
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise LogError(self.source, f"{topic} message {n}: not a valid lpmav record "
+                           f"({type(e).__name__}: {e})") from None
+
+
+def _f(x: Any) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _pair(x: Sequence[Any] | None) -> Fix | None:
+    return None if x is None else (float(x[0]), float(x[1]))
+
+
+def _control(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    cmd = d["command"]
+    velocity, u = _pair(cmd["velocity"]), _pair(cmd["u"])
+    assert velocity is not None and u is not None
+    exit_m = cmd["exit_distance_m"]
+    command = Command(velocity=velocity, accel=_pair(cmd["accel"]), cell=cmd["cell"],
+                      status=cmd["status"], u=u,
+                      exit_distance_m=None if exit_m is None else float(exit_m))
+    inputs, sent = d["inputs"], d["sent"]
+    c.controls.append(ControlRecord(
+        t_ns=t, run=int(d["run"]), step=int(d["step"]), reset=bool(d["reset"]),
+        fixes=tuple((int(k), (float(v[0]), float(v[1]))) for k, v in inputs["fixes"].items()),
+        velocity=_pair(inputs["velocity"]), command=command,
+        sent=None if sent is None else (float(sent["v_north"]), float(sent["v_east"]),
+                                        float(sent["v_down"]))))
+
+
+def _state(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    p, v, a = d["position"], d["velocity"], d["attitude"]
+    c.states.append(StateRecord(
+        t_ns=t, run=int(d["run"]), position=(_f(p["east"]), _f(p["north"]), _f(p["up"])),
+        velocity=(_f(v["east"]), _f(v["north"]), _f(v["up"])),
+        attitude=(_f(a["roll"]), _f(a["pitch"]), _f(a["yaw"])), mode=str(d["mode"]),
+        armed=bool(d["armed"])))
+
+
+def _fixes(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    c.fixes.append(FixesRecord(t_ns=t, run=int(d["run"]), fixes=tuple(
+        (int(f["id"]), float(f["d_east"]), float(f["d_north"]), float(f["age_s"]))
+        for f in d["fixes"])))
+
+
+#: SET_POSITION_TARGET_LOCAL_NED, the setpoint on the wire.
+SETPOINT_MSGID = 84
+
+
+def _mavlink_out(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    if d["msgid"] == SETPOINT_MSGID:
+        c.setpoint_frames.append(t)
+
+
+def _event(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    c.events.append(EventRecord(t_ns=t, run=int(d["run"]), kind=str(d["kind"]),
+                                level=str(d["level"]), text=str(d["text"])))
+
+
+_DECODERS: dict[str, Callable[[_Collector, int, dict[str, Any]], None]] = {
+    L.TOPIC_CONTROL: _control, L.TOPIC_STATE: _state, L.TOPIC_FIXES: _fixes,
+    L.TOPIC_EVENTS: _event, L.TOPIC_MAVLINK_OUT: _mavlink_out}
+
+
+def read(path: str | Path, *, progress: Progress | None = None) -> Flight:
+    """Read a log made by ``lpmav.log.Recorder``. Raises LogError if it is not one.
+
+    ``progress(bytes_read, total_bytes)`` is called as the scan goes.
+    """
+    path = Path(path)
+    collector = _Collector(path.name)
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            problem = _scan(f, size, collector, progress)
+    except OSError as e:
+        raise LogError(path.name, e.strerror or str(e)) from None
+    return _flight(collector, problem, size)
+
+
+def _scan(f: io.BufferedReader, size: int, c: _Collector,
+          progress: Progress | None) -> str | None:
+    """Feed every readable record to ``c``; the reason reading stopped early, if it did."""
+    records: Iterator[object] = StreamReader(f, validate_crcs=True,
+                                             record_size_limit=1 << 30).records
+    k = 0
+    try:
+        for record in records:
+            c.add(record)
+            k += 1
+            if progress is not None and k % 2048 == 0:
+                progress(f.tell(), size)
+    except McapError as e:
+        if k == 0:
+            raise LogError(c.source, f"not an MCAP file ({e})") from None
+        return _why(e, f, size)
+    except (struct.error, ValueError, EOFError) as e:  # a record cut short, a partial chunk
+        if k == 0:
+            raise LogError(c.source, "not an MCAP file (too short)") from None
+        return _why(e, f, size)
+    except Exception as e:  # decompressors raise their own types on a cut chunk
+        if k == 0 or type(e).__module__.split(".")[0] not in ("zstandard", "lz4", "_lz4"):
+            raise
+        return _why(e, f, size)
+    finally:
+        if progress is not None:
+            progress(size, size)
+    return None
+
+
+def _why(e: Exception, f: io.BufferedReader, size: int) -> str:
+    if f.tell() >= size:
+        return "the file ends before its summary and footer"
+    return f"unreadable record before byte {f.tell()} of {size} ({type(e).__name__}: {e})"
+
+
+def _flight(c: _Collector, problem: str | None, size: int) -> Flight:
+    meta = c.metadata.get("lpmav")
+    if meta is None:
+        raise LogError(c.source, "cut short before its first records: nothing was recorded"
+                       if problem is not None else "not an lpmav log: no 'lpmav' metadata record")
+    if meta.get("format") != L.FORMAT:
+        raise LogError(c.source, f"log format {meta.get('format')!r} is not supported (this "
+                       f"lpmav reads format {L.FORMAT})")
+    gains_json = c.attachments.get("gains.json")
+    table = None
+    if gains_json is not None:
+        try:
+            table = from_dict(json.loads(gains_json), source=f"{c.source}:gains.json")
+        except (ValueError, GainsError) as e:
+            raise LogError(c.source, f"the stored gain table is unreadable: {e}") from None
+    world_cells, world_goal = _world(c)
+    return Flight(
+        source=c.source, metadata=tuple(sorted(meta.items())),
+        end_metadata=tuple(sorted(c.metadata.get("lpmav.end", {}).items())), table=table,
+        gains_json=gains_json, mission_yaml=c.attachments.get("mission.yaml"),
+        world_cells=world_cells, world_goal=world_goal, controls=tuple(c.controls),
+        states=tuple(c.states), fixes=tuple(c.fixes), events=tuple(c.events),
+        setpoint_frames=tuple(c.setpoint_frames), counts=tuple(sorted(c.counts.items())), truncated=not c.footer, problem=problem,
+        size_bytes=size)
+
+
+def _world(c: _Collector) -> tuple[tuple[tuple[Point, ...], ...] | None, Point | None]:
+    raw = c.attachments.get("world.json")
+    if raw is None:
+        return None, None
+    try:
+        w = json.loads(raw)
+        cells = tuple(tuple((float(p[0]), float(p[1])) for p in cell) for cell in w["cells"])
+        goal = w.get("goal")
+        return cells, (float(goal[0]), float(goal[1])) if goal is not None else None
+    except (ValueError, KeyError, TypeError, IndexError) as e:
+        raise LogError(c.source, f"world.json: unreadable ({e})") from None
+
+
+# --- summary ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class CellVisit:
+    """A stretch of steps in one cell (None: lost), from ``start_s`` for ``duration_s``."""
+
+    cell: int | None
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Dropout:
+    """A landmark the current cell needs, unheard from ``start_s`` for ``duration_s``."""
+
+    landmark: int
+    cell: int
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class RunSummary:
+    """One run (a flight, or one start of a simulation). Times in s from the run's start."""
+
+    run: int
+    start: Point | None
+    duration_s: float
+    distance_m: float
+    cells: tuple[CellVisit, ...]
+    min_clearance_m: float | None  # negative: outside the free space
+    min_clearance_at_s: float | None
+    steps: int
+    setpoints: int
+    setpoint_rate_hz: float | None
+    worst_setpoint_gap_s: float | None
+    worst_gap_at_s: float | None
+    wire_setpoints: int  # SET_POSITION_TARGET_LOCAL_NED frames sent (flights)
+    wire_worst_gap_s: float | None
+    wire_gap_at_s: float | None
+    dropouts: tuple[Dropout, ...]
+    stale_steps: int
+    stale_stretches: int
+    lost_steps: int
+    failsafes: tuple[tuple[float, str], ...]
+    outcome: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Summary:
+    """What ``lpmav replay`` prints."""
+
+    source: str
+    kind: str
+    mission: str
+    metadata: tuple[tuple[str, str], ...]
+    runs: tuple[RunSummary, ...]
+    outcome: str | None
+    truncated: bool
+    problem: str | None
+    counts: tuple[tuple[str, int], ...]
+    duration_s: float
+    clearance_m: float | None
+
+
+def summarize(flight: Flight, *, dropout_s: float | None = None) -> Summary:
+    """Summarise every run of a log.
+
+    ``dropout_s``: a needed landmark unheard longer than this is a dropout (default: the
+    ``fix_timeout_s`` metadata, else max(0.5 s, 3 periods)).
+    """
+    period = float(flight.meta("period_s") or 0.05)
+    if dropout_s is None:
+        dropout_s = float(flight.meta("fix_timeout_s") or max(0.5, 3 * period))
+    groups = _by_run(flight)
+    free = free_space(flight)
+    needed = _needed(flight.table)
+    wire = flight.setpoint_frames if flight.kind == "fly" else ()
+    runs = tuple(_run_summary(r, *groups[r], free, needed, dropout_s, wire if r == 0 else ())
+                 for r in sorted(groups))
+    times = _times(flight.controls, flight.states, flight.events)
+    end = [e for e in flight.events if e.kind == "end"]
+    return Summary(
+        source=flight.source, kind=flight.kind,
+        mission=flight.table.mission if flight.table else flight.meta("mission") or "?",
+        metadata=flight.metadata, runs=runs, outcome=end[-1].text if end else None,
+        truncated=flight.truncated, problem=flight.problem, counts=flight.counts,
+        duration_s=(max(times) - min(times)) * _NS if times else 0.0,
+        clearance_m=flight.table.params.clearance if flight.table else None)
+
+
+_Group = tuple[list[ControlRecord], list[StateRecord], list[FixesRecord], list[EventRecord]]
+
+
+def _by_run(flight: Flight) -> dict[int, _Group]:
+    groups: dict[int, _Group] = {}
+
+    def group(run: int) -> _Group:
+        return groups.setdefault(run, ([], [], [], []))
+
+    for c in flight.controls:
+        group(c.run)[0].append(c)
+    for s in flight.states:
+        group(s.run)[1].append(s)
+    for f in flight.fixes:
+        group(f.run)[2].append(f)
+    for e in flight.events:
+        if e.kind != "end" or not groups:
+            group(e.run)[3].append(e)
+        else:  # the log's end event belongs to the last run
+            groups[max(groups)][3].append(e)
+    return groups
+
+
+def _times(*groups: Sequence[ControlRecord] | Sequence[StateRecord] | Sequence[EventRecord]
+           ) -> list[int]:
+    return [x.t_ns for g in groups for x in g]
+
+
+def free_space(flight: Flight) -> Any:
+    """The free space (shapely): union of the world's cells if recorded, else the table's."""
+    import shapely
+
+    cells = flight.world_cells or (tuple(c.vertices for c in flight.table.cells)
+                                   if flight.table else ())
+    if not cells:
+        return None
+    return shapely.union_all([shapely.Polygon(c) for c in cells])
+
+
+def _needed(table: GainTable | None) -> dict[int, frozenset[int]]:
+    """Landmarks each cell's law reads (its vertices and its K1 columns)."""
+    if table is None:
+        return {}
+    index = {p: i for i, p in enumerate(table.landmarks)}
+    return {c.id: frozenset(c.landmark_ids) | {index[v] for v in c.vertices if v in index}
+            for c in table.cells}
+
+
+def _run_summary(run: int, controls: list[ControlRecord], states: list[StateRecord],
+                 fixes: list[FixesRecord], events: list[EventRecord], free: Any,
+                 needed: dict[int, frozenset[int]], dropout_s: float,
+                 wire: Sequence[int]) -> RunSummary:
+    times = _times(controls, states, events)
+    t0 = min(times) if times else 0
+    clear, clear_at = _clearance(states, free, t0)
+    rate, gap, gap_at, n_sent = _setpoints([c.t_ns for c in controls if c.sent is not None], t0)
+    _, wire_gap, wire_at, n_wire = _setpoints(wire, t0)
+    stale = [c.command.status == "stale" for c in controls]
+    outcome = [e.text for e in events if e.kind == "outcome"] or \
+        [e.text for e in events if e.kind == "end"]
+    return RunSummary(
+        run=run, start=(states[0].position[0], states[0].position[1]) if states else None,
+        duration_s=(max(times) - t0) * _NS if times else 0.0,
+        distance_m=_distance(states), cells=_visits(controls, t0),
+        min_clearance_m=clear, min_clearance_at_s=clear_at, steps=len(controls),
+        setpoints=n_sent, setpoint_rate_hz=rate, worst_setpoint_gap_s=gap, worst_gap_at_s=gap_at,
+        wire_setpoints=n_wire, wire_worst_gap_s=wire_gap, wire_gap_at_s=wire_at,
+        dropouts=_dropouts(controls, fixes, needed, dropout_s, t0), stale_steps=sum(stale),
+        stale_stretches=sum(1 for k, s in enumerate(stale) if s and (k == 0 or not stale[k - 1])),
+        lost_steps=sum(c.command.status == "lost" for c in controls),
+        failsafes=tuple(((e.t_ns - t0) * _NS, e.text) for e in events if e.kind == "failsafe"),
+        outcome=outcome[-1] if outcome else None)
+
+
+def _distance(states: Sequence[StateRecord]) -> float:
+    """Horizontal path length (m), skipping unknown positions."""
+    pts = [s.position[:2] for s in states if math.isfinite(s.position[0] + s.position[1])]
+    return sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
+
+
+def _clearance(states: Sequence[StateRecord], free: Any,
+               t0: int) -> tuple[float | None, float | None]:
+    """Least distance (m) from the recorded positions to the walls; negative outside."""
+    pts = [(s.position[0], s.position[1], s.t_ns) for s in states
+           if math.isfinite(s.position[0] + s.position[1])]
+    if free is None or not pts:
+        return None, None
+    import numpy as np
+    import shapely
+
+    xy = np.array([(p[0], p[1]) for p in pts])
+    d = shapely.distance(free.boundary, shapely.points(xy))
+    d = np.where(shapely.contains_xy(free, xy[:, 0], xy[:, 1]), d, -d)
+    k = int(np.argmin(d))
+    return float(d[k]), (pts[k][2] - t0) * _NS
+
+
+def _setpoints(t: Sequence[int],
+               t0: int) -> tuple[float | None, float | None, float | None, int]:
+    """(rate Hz, worst gap s, when it began, count) of setpoints sent at times ``t`` (ns)."""
+    if len(t) < 2:
+        return None, None, None, len(t)
+    gaps = [b - a for a, b in itertools.pairwise(t)]
+    k = max(range(len(gaps)), key=gaps.__getitem__)
+    return ((len(t) - 1) / ((t[-1] - t[0]) * _NS) if t[-1] > t[0] else None,
+            gaps[k] * _NS, (t[k] - t0) * _NS, len(t))
+
+
+def _visits(controls: Sequence[ControlRecord], t0: int) -> tuple[CellVisit, ...]:
+    out: list[CellVisit] = []
+    start: int | None = None
+    cell: int | None = None
+    for c in controls:
+        if start is None or c.command.cell != cell:
+            if start is not None:
+                out.append(CellVisit(cell, (start - t0) * _NS, (c.t_ns - start) * _NS))
+            start, cell = c.t_ns, c.command.cell
+    if start is not None:
+        out.append(CellVisit(cell, (start - t0) * _NS, (controls[-1].t_ns - start) * _NS))
+    return tuple(out)
+
+
+def _dropouts(controls: Sequence[ControlRecord], fixes: Sequence[FixesRecord],
+              needed: dict[int, frozenset[int]], dropout_s: float, t0: int) -> tuple[Dropout, ...]:
+    """Gaps longer than ``dropout_s`` in a landmark's fixes while the current cell needed it.
+
+    Fixes as received when recorded (flights), else the controller's inputs (simulations).
+    """
+    heard: dict[int, set[int]] = {}
+    for f in fixes:
+        for lid, _, _, age_s in f.fixes:  # a fix re-recorded with its age is not heard again
+            heard.setdefault(lid, set()).add(f.t_ns - round(age_s * 1e9))
+    if not fixes:
+        for c in controls:
+            for lid, _ in c.fixes:
+                heard.setdefault(lid, set()).add(c.t_ns)
+    t_ctl = [c.t_ns for c in controls]
+    limit = int(dropout_s * 1e9)
+    out = []
+    for lid, when in heard.items():
+        for a, b in itertools.pairwise(sorted(when)):
+            if b - a <= limit or not t_ctl:
+                continue
+            k = bisect.bisect_right(t_ctl, a + limit) - 1
+            cell = controls[k].command.cell if k >= 0 else None
+            if cell is not None and lid in needed.get(cell, ()):
+                out.append(Dropout(lid, cell, (a - t0) * _NS, (b - a) * _NS))
+    return tuple(sorted(out, key=lambda d: (d.start_s, d.landmark)))
+
+
+# --- check ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class Mismatch:
+    """A command field that differs: recorded vs re-computed."""
+
+    run: int
+    step: int
+    t_s: float
+    field: str
+    recorded: object
+    replayed: object
+    difference: float  # largest absolute difference of the field's numbers; inf if not numeric
+
+
+@dataclass(frozen=True, slots=True)
+class CheckResult:
+    """``replay --check``: how many steps were re-run and where they differ."""
+
+    steps: int
+    differing_steps: int
+    first: Mismatch | None
+    largest: Mismatch | None
+
+    @property
+    def ok(self) -> bool:
+        """Identical commands on at least one step."""
+        return self.steps > 0 and self.differing_steps == 0
+
+    @property
+    def largest_difference(self) -> float:
+        """Largest absolute difference over every compared number (0.0 when identical)."""
+        return self.largest.difference if self.largest is not None else 0.0
+
+
+_FIELDS = ("cell", "status", "velocity", "accel", "u", "exit_distance_m")
+
+
+def check(flight: Flight) -> CheckResult:
+    """Re-run the controller on every recorded step and compare. Raises LogError if impossible."""
+    table = flight.table
+    if table is None:
+        raise LogError(flight.source, "no gain table stored in the log (gains.json): cannot check")
+    params = {k: float(flight.meta(k) or d) for k, d in
+              (("period_s", 0.05), ("hysteresis_m", 0.1), ("goal_tolerance_m", 0.1))}
+    controllers: dict[int, Controller] = {}
+    first_t: dict[int, int] = {}
+    steps = differing = 0
+    first = largest = None
+    for rec in flight.controls:
+        ctl = controllers.get(rec.run)
+        if ctl is None:
+            ctl = controllers[rec.run] = Controller(table, params["period_s"],
+                                                    hysteresis_m=params["hysteresis_m"],
+                                                    goal_tolerance_m=params["goal_tolerance_m"])
+            first_t[rec.run] = rec.t_ns
+        if rec.reset:
+            ctl.reset()
+        try:
+            replayed = ctl.step(dict(rec.fixes), rec.velocity)
+        except (ValueError, KeyError, IndexError) as e:
+            raise LogError(flight.source, f"run {rec.run} step {rec.step}: the controller "
+                           f"rejects the recorded inputs: {e}") from None
+        steps += 1
+        found = _compare(rec, replayed, (rec.t_ns - first_t[rec.run]) * _NS)
+        if found:
+            differing += 1
+            first = first or found[0]
+            worst = max(found, key=lambda m: m.difference)
+            if largest is None or worst.difference > largest.difference:
+                largest = worst
+    return CheckResult(steps=steps, differing_steps=differing, first=first, largest=largest)
+
+
+def _compare(rec: ControlRecord, replayed: Command, t_s: float) -> list[Mismatch]:
+    out = []
+    for name in _FIELDS:
+        a, b = getattr(rec.command, name), getattr(replayed, name)
+        if a != b:
+            out.append(Mismatch(rec.run, rec.step, t_s, name, a, b, _difference(name, a, b)))
+    return out
+
+
+def _difference(name: str, a: object, b: object) -> float:
+    """Largest absolute difference of a numeric field; inf for cell, status, or None vs value."""
+    if name == "exit_distance_m" and isinstance(a, float) and isinstance(b, float):
+        return abs(a - b)
+    if isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b) and \
+            name in ("velocity", "accel", "u"):
+        return max(abs(float(x) - float(y)) for x, y in zip(a, b))
+    return math.inf
+
+
+# --- CSV --------------------------------------------------------------------------------------
+
+CSV_COLUMNS = (
+    "run", "step", "t_s", "cell", "status", "u_east", "u_north", "cmd_v_east", "cmd_v_north",
+    "cmd_a_east", "cmd_a_north", "exit_distance_m", "sent_v_north", "sent_v_east",
+    "sent_v_down", "fixes", "state_t_s", "east", "north", "up", "v_east", "v_north", "v_up",
+    "roll", "pitch", "yaw", "mode", "armed")
+
+
+def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
+    """One row per control step, with the latest state of its run (columns: ``CSV_COLUMNS``)."""
+    latest: dict[int, StateRecord] = {}
+    states = iter(flight.states)
+    pending = next(states, None)
+    first = {run: min(_times(g[0], g[1], g[3])) for run, g in _by_run(flight).items()}
+    for c in flight.controls:
+        while pending is not None and pending.t_ns <= c.t_ns:
+            latest[pending.run] = pending
+            pending = next(states, None)
+        t0 = first[c.run]
+        cmd, s = c.command, latest.get(c.run)
+        state: tuple[object, ...] = (
+            ((s.t_ns - t0) * _NS, *s.position, *s.velocity, *s.attitude, s.mode, int(s.armed))
+            if s is not None else ("",) * 12)
+        yield (c.run, c.step, (c.t_ns - t0) * _NS, "" if cmd.cell is None else cmd.cell,
+               cmd.status, *cmd.u, *cmd.velocity, *(cmd.accel or ("", "")),
+               "" if cmd.exit_distance_m is None else cmd.exit_distance_m,
+               *(c.sent or ("", "", "")), len(c.fixes), *state)
+
+
+def write_csv(flight: Flight, path: str | Path) -> int:
+    """Write ``csv_rows`` with a header; returns the number of rows. Raises LogError."""
+    path = Path(path)
+    try:
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(CSV_COLUMNS)
+            n = 0
+            for row in csv_rows(flight):
+                w.writerow(row)
+                n += 1
+    except OSError as e:
+        raise LogError(str(path), e.strerror or str(e)) from None
+    return n
+
+
+# --- text -------------------------------------------------------------------------------------
+
+def _s(x: float | None, unit: str = " s", fmt: str = ".1f") -> str:
+    return "?" if x is None else f"{x:{fmt}}{unit}"
+
+
+def format_summary(summary: Summary) -> str:
+    """The summary as the lines ``lpmav replay`` prints."""
+    meta = dict(summary.metadata)
+    head = (f"{summary.source}: {summary.kind} log of {summary.mission!r}, lpmav "
+            f"{meta.get('lpmav_version', '?')}, started {meta.get('start_time', '?')}")
+    if summary.kind == "fly" and "link" in meta:
+        head += f"; {meta.get('autopilot', 'autopilot unknown')} over {meta['link']}"
+    lines = [head]
+    if summary.truncated:
+        lines.append(f"TRUNCATED: the log was not closed (the recorder was killed or crashed): "
+                     f"{summary.problem or 'no footer'}; read {summary.duration_s:.1f} s")
+    else:
+        lines.append(f"ended: {summary.outcome or '?'}")
+    if summary.kind == "sim":
+        lines += _sim_lines(summary)
+    else:
+        for r in summary.runs:
+            lines += _run_lines(r, summary.clearance_m)
+    counts = dict(summary.counts)
+    lines.append("messages: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
+    return "\n".join(lines)
+
+
+def _run_lines(r: RunSummary, clearance: float | None) -> list[str]:
+    cl = "" if clearance is None else f" (mission clearance {clearance:g} m)"
+    out = [f"duration {r.duration_s:.1f} s, distance flown {r.distance_m:.2f} m, "
+           f"min wall clearance {_s(r.min_clearance_m, ' m', '.3f')}{cl}"
+           + (f" at {r.min_clearance_at_s:.1f} s" if r.min_clearance_at_s is not None else ""),
+           f"setpoints: {r.setpoints} of {r.steps} steps"
+           + (f" at {r.setpoint_rate_hz:.1f} Hz, worst gap {r.worst_setpoint_gap_s:.3f} s at "
+              f"{r.worst_gap_at_s:.1f} s" if r.setpoint_rate_hz and r.worst_setpoint_gap_s
+              is not None and r.worst_gap_at_s is not None else ""),
+           *([(f"setpoint frames on the wire: {r.wire_setpoints}, worst gap "
+               f"{r.wire_worst_gap_s:.3f} s at {r.wire_gap_at_s:.1f} s")]
+             if r.wire_worst_gap_s is not None and r.wire_gap_at_s is not None else []),
+           "cells: " + (" -> ".join(f"{'lost' if v.cell is None else v.cell} ({v.duration_s:.1f} s)"
+                                    for v in r.cells) or "none")]
+    drops = "; ".join(f"landmark {d.landmark} in cell {d.cell} for {d.duration_s:.2f} s at "
+                      f"{d.start_s:.1f} s" for d in r.dropouts[:8])
+    more = f"; ... {len(r.dropouts) - 8} more" if len(r.dropouts) > 8 else ""
+    out.append(f"fix dropouts: {len(r.dropouts)}" + (f" ({drops}{more})" if drops else "")
+               + f"; stale steps {r.stale_steps} in {r.stale_stretches} stretch(es), "
+               f"lost steps {r.lost_steps}")
+    out.append("failsafes: " + ("; ".join(f"{t:.1f} s {text}" for t, text in r.failsafes)
+                                or "none"))
+    return out
+
+
+def _sim_lines(summary: Summary) -> list[str]:
+    runs = summary.runs
+    ok = [r for r in runs if r.outcome in ("goal", "lap")]
+    clear = [r.min_clearance_m for r in runs if r.min_clearance_m is not None]
+    lines = [f"{len(runs)} runs, {len(ok)} reached the goal or finished the lap"
+             + (f", min wall clearance {min(clear):.3f} m" if clear else "")]
+    for r in runs:
+        start = f"[{r.start[0]:.2f}, {r.start[1]:.2f}]" if r.start else "?"
+        cells = "-".join("lost" if v.cell is None else str(v.cell) for v in r.cells)
+        lines.append(f"  run {r.run} from {start}: {r.outcome or '?'} after {r.duration_s:.1f} s, "
+                     f"{r.distance_m:.2f} m, clearance {_s(r.min_clearance_m, ' m', '.3f')}, "
+                     f"cells {cells}" + (f", {len(r.dropouts)} dropouts" if r.dropouts else ""))
+    return lines
+
+
+def format_check(result: CheckResult) -> str:
+    """The ``--check`` verdict as text."""
+    if result.steps == 0:
+        return "check: no control steps recorded: nothing to check"
+    if result.ok:
+        return f"check: {result.steps} steps re-run: every command identical"
+    f, g = result.first, result.largest
+    assert f is not None and g is not None
+    worst = (f"{g.difference:.3g}" if math.isfinite(g.difference)
+             else f"{g.field} differs, not only numbers")
+    return (f"check: {result.differing_steps} of {result.steps} steps differ; first at run "
+            f"{f.run} step {f.step} ({f.t_s:.2f} s): {f.field} recorded {f.recorded!r}, "
+            f"re-run {f.replayed!r}; largest difference {worst} ({g.field} at run "
+            f"{g.run} step {g.step})")
+
+
+def report(path: str | Path, *, check_commands: bool = False, plot_path: str | Path | None = None,
+           csv_path: str | Path | None = None,
+           progress: Progress | None = None) -> tuple[str, int]:
+    """Everything ``lpmav replay`` does: (text to print, exit status). Raises LogError."""
+    flight = read(path, progress=progress)
+    summary = summarize(flight)
+    text = [format_summary(summary)]
+    status = 0
+    if check_commands:
+        result = check(flight)
+        text.append(format_check(result))
+        status = 0 if result.ok else 1
+    if csv_path is not None:
+        n = write_csv(flight, csv_path)
+        text.append(f"wrote {csv_path} ({n} rows)")
+    if plot_path is not None:
+        plot(flight, plot_path, summary=summary)
+        text.append(f"wrote {plot_path}")
+    return "\n".join(text), status
+
+
+# --- plot -------------------------------------------------------------------------------------
+
+def plot(flight: Flight, path: str | Path, *, summary: Summary | None = None) -> None:
+    """Floor plan with the trajectory coloured by cell and the events marked; speed and distance
+    to the goal (or to the exit face) over time. Raises LogError if the file cannot be written."""
+    import matplotlib.pyplot as plt  # only when plotting
+
+    from .plot import draw_cells  # selects the Agg backend
+
+    table = flight.table
+    if table is None:
+        raise LogError(flight.source, "no gain table stored in the log: cannot draw the plan")
+    summary = summary or summarize(flight)
+    fig = plt.figure(figsize=(12, 6.5))
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1))
+    ax, ax_v, ax_d = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1]), \
+        fig.add_subplot(grid[1, 1])
+    cells = flight.world_cells if flight.world_cells and \
+        len(flight.world_cells) == len(table.cells) else [c.vertices for c in table.cells]
+    draw_cells(ax, cells, table, title=f"{flight.source}: {summary.mission} ({flight.kind})")
+    goal = flight.world_goal or (table.objective.point
+                                 if isinstance(table.objective, GoalObjective) else None)
+    groups = _by_run(flight)
+    colors = plt.get_cmap("tab20")
+    for run in sorted(groups):
+        controls, states, _, events = groups[run]
+        _draw_run(ax, ax_v, ax_d, controls, states, events, goal, colors, len(groups) > 1)
+    ax_v.set_ylabel("speed (m/s)")
+    ax_d.set_ylabel("distance to goal (m)" if goal is not None else "distance to exit (m)")
+    ax_d.set_xlabel("time (s)")
+    for a in (ax_v, ax_d):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as e:
+        raise LogError(str(path), e.strerror or str(e)) from None
+    finally:
+        plt.close(fig)
+
+
+def _draw_run(ax: Any, ax_v: Any, ax_d: Any, controls: Sequence[ControlRecord],
+              states: Sequence[StateRecord], events: Sequence[EventRecord],
+              goal: Point | None, colors: Any, many: bool) -> None:
+    if not states:
+        return
+    t0 = min(_times(controls, states, events))
+    t_ctl = [c.t_ns for c in controls]
+    cell_at = [controls[max(0, bisect.bisect_right(t_ctl, s.t_ns) - 1)].command.cell
+               if controls else None for s in states]
+    xs, ys = [s.position[0] for s in states], [s.position[1] for s in states]
+    k0 = 0
+    for k in range(1, len(states) + 1):  # one polyline per stretch in one cell
+        if k == len(states) or cell_at[k] != cell_at[k0]:
+            c = cell_at[k0]
+            ax.plot(xs[k0:k + 1], ys[k0:k + 1], lw=1.0 if many else 1.6,
+                    color=colors(c % 20) if c is not None else "#e74c3c")
+            k0 = k
+    ax.plot(xs[0], ys[0], "o", ms=3, color="#2c3e50")
+    t_state = [s.t_ns for s in states]
+    for e in events:
+        if e.level == "info" and (e.kind in ("cell", "status", "end", "outcome", "armed")
+                                  or (e.kind == "mode" and "->" not in e.text)):
+            continue  # routine, or the initial mode
+        s = states[max(0, bisect.bisect_right(t_state, e.t_ns) - 1)]
+        marker, color = ("x", "#c0392b") if e.level != "info" else ("^", "#2980b9")
+        ax.plot(s.position[0], s.position[1], marker, ms=7, color=color, zorder=6)
+        if not many and e.kind != "status":
+            ax.annotate(e.text[:28], (s.position[0], s.position[1]), fontsize=6, color=color,
+                        xytext=(3, 3), textcoords="offset points")
+    ts = [(s.t_ns - t0) * _NS for s in states]
+    ax_v.plot(ts, [math.hypot(s.velocity[0], s.velocity[1]) for s in states], lw=0.8)
+    if goal is not None:
+        ax_d.plot(ts, [math.dist(s.position[:2], goal) for s in states], lw=0.8)
+    else:
+        ax_d.plot([(c.t_ns - t0) * _NS for c in controls],
+                  [c.command.exit_distance_m if c.command.exit_distance_m is not None
+                   else math.nan for c in controls], lw=0.8)
+    if not many:
+        for e in events:
+            if e.level != "info":
+                for a in (ax_v, ax_d):
+                    a.axvline((e.t_ns - t0) * _NS, color="#c0392b", lw=0.6, ls="--")

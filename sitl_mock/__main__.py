@@ -1,0 +1,231 @@
+"""``python -m sitl_mock WORLD.yaml --link CONN [options]``: the command line of the mock autopilot.
+
+The only module that prints or exits. Errors are one ``error: ...`` line on stderr: exit 2 for bad
+arguments or a bad world, 1 when the link cannot be opened; 0 after SIGINT/SIGTERM or --duration.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import NoReturn
+
+from . import fixes as fx
+from .link import Link, LinkError, LinkFaults, check_address
+from .runner import Config, Mock
+from .world import World, WorldError, cell_of, centroid, load_world
+
+EPILOG = """\
+Frames: the mock's local NED frame is its world's mission frame (north = y, east = x, down =
+-altitude). Vehicle rates and timeouts run on vehicle time (--speedup); --latency and --loss act on
+the network, on the wall clock. Fixes: one LANDING_TARGET per landmark of the cell the vehicle is in
+and of its neighbouring cells (or within --range), --fix-rate times a second, above --fix-min-alt.
+
+example:
+  python -m sitl_mock world.yaml --link udpout:127.0.0.1:14550 --flavor px4 --speedup 2 \\
+      --noise 0.02 --truth truth.csv --seed 1
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad argument as one ``error:`` line."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print one line and exit 2."""
+        sys.stderr.write(f"error: {message} (see python -m sitl_mock --help)\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used by tests to check the help text)."""
+    p = _Parser(prog="python -m sitl_mock", epilog=EPILOG,
+                description="A MAVLink 2 mock autopilot (ArduPilot Copter or PX4) flying a "
+                            "simulated multirotor in a world file, with landmark fixes as "
+                            "LANDING_TARGET.", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("world", type=Path, metavar="WORLD.yaml",
+                   help="mission file with explicit cells (the vehicle's true world)")
+    p.add_argument("--link", default="udpout:127.0.0.1:14550", metavar="CONN",
+                   help="udpout:HOST:PORT (default udpout:127.0.0.1:14550), udpin:/udp:HOST:PORT "
+                        "(listen), tcpin:HOST:PORT (TCP server, as SITL's 5760), tcp:HOST:PORT")
+    p.add_argument("--flavor", choices=("ardupilot", "px4"), default="ardupilot")
+    p.add_argument("--start", type=_point, metavar="X,Y",
+                   help="start position, mission frame m (default: centroid of the first cell)")
+    p.add_argument("--yaw", type=float, default=0.0, metavar="DEG",
+                   help="initial heading, degrees clockwise from north (default 0)")
+    p.add_argument("--speedup", type=_positive, default=1.0, metavar="K",
+                   help="vehicle time runs K times faster than wall time (default 1)")
+    p.add_argument("--noise", type=_nonnegative, default=0.0, metavar="SIGMA",
+                   help="fix noise, m standard deviation per axis (default 0)")
+    p.add_argument("--dropout", type=_probability, default=0.0, metavar="P",
+                   help="probability that a fix is not sent (default 0)")
+    p.add_argument("--loss", type=_probability, default=0.0, metavar="P",
+                   help="packet loss probability, each direction (default 0)")
+    p.add_argument("--latency", type=_nonnegative, default=0.0, metavar="MS",
+                   help="one-way link latency, wall-clock ms, each direction (default 0)")
+    p.add_argument("--truth", type=Path, metavar="TRUTH.csv",
+                   help="write the true state at every physics step")
+    p.add_argument("--seed", type=int, metavar="N", help="seed fix noise, dropout and loss")
+    _add_fix_options(p)
+    _add_vehicle_options(p)
+    return p
+
+
+def _add_fix_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fix-rate", type=_positive, default=20.0, metavar="HZ",
+                   help="fixes per landmark per second of vehicle time (default 20)")
+    p.add_argument("--fix-frame", choices=("local", "body"), default="local",
+                   help="LANDING_TARGET frame: MAV_FRAME_LOCAL_NED or MAV_FRAME_BODY_FRD")
+    p.add_argument("--range", type=_positive, metavar="M",
+                   help="send every landmark within M metres (default: the current cell's and "
+                        "its neighbours' landmarks)")
+    p.add_argument("--fix-min-alt", type=_nonnegative, default=0.3, metavar="M",
+                   help="no fixes below this altitude (default 0.3; 0: also on the ground)")
+    p.add_argument("--fix-latency", type=_nonnegative, default=0.0, metavar="MS",
+                   help="camera delay from measurement to sending, vehicle ms (default 0)")
+
+
+def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ready-after", type=_nonnegative, default=4.0, metavar="S",
+                   help="estimator ready (arming allowed) S s of vehicle time after start "
+                        "(default 4)")
+    p.add_argument("--sysid", type=_sysid, default=1, metavar="N", help="system id (default 1)")
+    p.add_argument("--duration", type=_positive, metavar="S",
+                   help="exit after S wall-clock seconds")
+    p.add_argument("--debug", action="store_true", help="show a traceback on internal errors")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the mock; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        world = load_world(args.world)
+        start = _start(world, args.start, args.world.name)
+        config = _config(args, start)
+        check_address(config.link)
+        if config.truth is not None and not config.truth.parent.is_dir():
+            raise WorldError(f"--truth {config.truth}: no such directory")
+    except (WorldError, LinkError) as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+    _warn_landmarks(world)
+    try:
+        link = Link(config.link, sysid=config.sysid, compid=config.compid, faults=config.faults,
+                    seed=config.seed)
+    except LinkError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 1
+    return _run(world, config, link, start, debug=args.debug)
+
+
+def _run(world: World, config: Config, link: Link, start: tuple[float, float], *,
+         debug: bool) -> int:
+    stop: list[int] = []
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        """Ask the loop to finish (it flushes the truth file on the way out)."""
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    sys.stderr.write(f"sitl_mock: {config.flavor} sysid {config.sysid} on {config.link}, world "
+                     f"{world.name}, start {start[0]:.2f},{start[1]:.2f}, speedup "
+                     f"{config.speedup:g}\n")
+    try:
+        Mock(world, config, link).run(lambda: bool(stop))
+    except OSError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 1
+    except Exception as e:   # noqa: BLE001 - the CLI promises no traceback
+        if debug:
+            traceback.print_exc()
+        sys.stderr.write(f"error: internal error: {type(e).__name__}: {e}\n")
+        return 1
+    return 0
+
+
+def _config(args: argparse.Namespace, start: tuple[float, float]) -> Config:
+    fix = fx.FixConfig(noise_m=args.noise, dropout=args.dropout, rate_hz=args.fix_rate,
+                       frame=args.fix_frame, range_m=args.range,
+                       min_alt_m=args.fix_min_alt if args.fix_min_alt > 0 else None,
+                       latency_s=args.fix_latency / 1000.0)
+    return Config(link=args.link, flavor=args.flavor, start=start, yaw_deg=args.yaw,
+                  speedup=args.speedup, fix=fix,
+                  faults=LinkFaults(loss=args.loss, latency_s=args.latency / 1000.0),
+                  truth=args.truth, seed=args.seed, sysid=args.sysid,
+                  ready_after_s=args.ready_after, duration_wall_s=args.duration)
+
+
+def _start(world: World, given: tuple[float, float] | None, source: str) -> tuple[float, float]:
+    if given is None:
+        return centroid(world.cells[0])
+    if cell_of(world, given) is None:
+        raise WorldError(f"{source}: --start {given[0]:g},{given[1]:g} is not in the free space "
+                         "(inside no cell); pick a point inside one of the world's cells")
+    return given
+
+
+def _warn_landmarks(world: World) -> None:
+    if len(world.landmarks) > fx.MAX_TARGET_NUM + 1:
+        sys.stderr.write(f"warning: {world.name}: {len(world.landmarks)} landmarks; "
+                         f"LANDING_TARGET.target_num is 8 bits, so ids above "
+                         f"{fx.MAX_TARGET_NUM} are never sent\n")
+
+
+def _point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres, got {text!r}") from None
+    if not all(map(_finite, (x, y))):
+        raise argparse.ArgumentTypeError(f"expected finite X,Y, got {text!r}")
+    return (x, y)
+
+
+def _finite(x: float) -> bool:
+    return math.isfinite(x)
+
+
+def _number(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not _finite(x):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return x
+
+
+def _positive(text: str) -> float:
+    x = _number(text)
+    if not x > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return x
+
+
+def _nonnegative(text: str) -> float:
+    x = _number(text)
+    if x < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return x
+
+
+def _probability(text: str) -> float:
+    x = _number(text)
+    if not 0 <= x <= 1:
+        raise argparse.ArgumentTypeError(f"expected a probability from 0 to 1, got {text!r}")
+    return x
+
+
+def _sysid(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= 255:
+        raise argparse.ArgumentTypeError(f"expected a system id from 1 to 255, got {text!r}")
+    return int(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

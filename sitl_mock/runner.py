@@ -1,0 +1,143 @@
+"""The mock's main loop: wall clock -> vehicle time, physics steps, messages in and out.
+
+Vehicle time runs ``speedup`` times faster than the wall clock and advances in fixed physics steps
+(``PHYSICS_HZ``, vehicle time). Each step: the autopilot ticks (timeouts, failsafes, due telemetry),
+the vehicle moves, the camera may measure, and a truth row is written. Received messages are handled
+between steps, against the latest state. Rates and timeouts of the vehicle are in vehicle time;
+link latency is in wall time (``link.py``).
+"""
+from __future__ import annotations
+
+import math
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import fixes as fx
+from .autopilot import Autopilot
+from .flavor import FLAVORS
+from .link import Link, LinkFaults
+from .truth import TruthWriter, row
+from .vehicle import Limits, State, step
+from .world import World, cell_of, centroid, contains
+
+#: Physics steps per second of vehicle time.
+PHYSICS_HZ = 100.0
+#: At most this many physics steps between two looks at the link, when the loop falls behind.
+_MAX_CATCH_UP = 20
+#: Longest wall-clock sleep (s) between loop turns.
+_MAX_SLEEP_S = 0.01
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """Everything the command line sets. Times: ``*_wall_s`` wall clock, others vehicle time."""
+
+    link: str
+    flavor: str = "ardupilot"
+    start: tuple[float, float] | None = None      # None: centroid of the first cell
+    yaw_deg: float = 0.0
+    speedup: float = 1.0
+    fix: fx.FixConfig = field(default_factory=fx.FixConfig)
+    faults: LinkFaults = field(default_factory=LinkFaults)
+    truth: Path | None = None
+    seed: int | None = None
+    sysid: int = 1
+    compid: int = 1
+    ready_after_s: float = 4.0
+    duration_wall_s: float | None = None
+
+
+def limits_for(world: World) -> Limits:
+    """Airframe limits: the world's max_accel (else 2.5 m/s^2) and order; top speed at least
+    5 m/s, so the vehicle flies what it is told rather than what the mission promises."""
+    return Limits(order=world.order, max_accel=world.max_accel or 2.5,
+                  max_speed=max(5.0, 2.0 * world.max_speed))
+
+
+class Mock:
+    """One simulated vehicle on one link."""
+
+    def __init__(self, world: World, config: Config, link: Link, *,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.world, self.config, self.link, self.clock = world, config, link, clock
+        start = config.start if config.start is not None else centroid(world.cells[0])
+        self.autopilot: Autopilot = FLAVORS[config.flavor](
+            world, home=start, sysid=config.sysid, compid=config.compid,
+            ready_after_s=config.ready_after_s)
+        self.limits = limits_for(world)
+        self.camera = fx.Camera(world, config.fix, seed=config.seed)
+        self.state = State(east=start[0], north=start[1], yaw_rad=math.radians(config.yaw_deg))
+        self.truth = TruthWriter(config.truth, clock=clock) if config.truth else None
+        self.dt = 1.0 / PHYSICS_HZ
+        self._cell: int | None = cell_of(world, start)
+
+    def run(self, should_stop: Callable[[], bool]) -> None:
+        """Loop until ``should_stop()`` or the configured duration; always closes the truth file."""
+        t0 = self.clock()
+        try:
+            while not should_stop():
+                now = self.clock()
+                if self.config.duration_wall_s is not None and now - t0 >= \
+                        self.config.duration_wall_s:
+                    break
+                self._turn(now, (now - t0) * self.config.speedup)
+                self._wait(t0)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Flush and close the truth file and the link."""
+        if self.truth is not None:
+            self.truth.close()
+        self.link.close()
+
+    def _turn(self, now: float, vehicle_t: float) -> None:
+        for msg in self.link.receive(now):
+            self._send_all(self.autopilot.handle(msg, self.state), now)
+        steps = 0
+        while self.state.t + self.dt <= vehicle_t + 1e-9 and steps < _MAX_CATCH_UP:
+            self._physics_step(now)
+            steps += 1
+        self.link.flush(now)
+
+    def _physics_step(self, now: float) -> None:
+        target, out = self.autopilot.tick(self.state)
+        self._send_all(out, now)
+        self.state = step(self.state, target, self.limits, self.dt)
+        self._send_all([fx.landing_target(f) for f in self.camera.update(self.state)], now)
+        if self.truth is not None:
+            self.truth.write(row(self.state, armed=self.autopilot.armed,
+                                 mode=self.autopilot.mode.name, cell=self._locate()))
+
+    def _locate(self) -> int | None:
+        point = (self.state.east, self.state.north)
+        if self._cell is not None and contains(self.world.cells[self._cell], point):
+            return self._cell
+        self._cell = cell_of(self.world, point)
+        return self._cell
+
+    def _send_all(self, messages: list[Any], now: float) -> None:
+        for msg in messages:
+            self.link.send(msg, now)
+
+    def _wait(self, t0: float) -> None:
+        now = self.clock()
+        wake = t0 + (self.state.t + self.dt) / self.config.speedup
+        due = self.link.next_due()
+        if due is not None:
+            wake = min(wake, due)
+        timeout = min(max(wake - now, 0.0), _MAX_SLEEP_S)
+        if timeout <= 0:
+            return
+        fd = self.link.fileno()
+        if fd is None:
+            time.sleep(timeout)
+            return
+        try:
+            select.select([fd], [], [], timeout)
+        except (OSError, ValueError):
+            time.sleep(timeout)

@@ -1,0 +1,1 @@
+"""End-to-end tests: the mock autopilot on loopback (a package, so its conftest does not shadow tests/conftest.py)."""
