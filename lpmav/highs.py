@@ -101,26 +101,83 @@ def _highs() -> highspy.Highs:
         _solver.setOptionValue("primal_feasibility_tolerance", FEASIBILITY_TOL)
         _solver.setOptionValue("dual_feasibility_tolerance", FEASIBILITY_TOL)
         _solver.setOptionValue("threads", 1)
+        # these LPs have tens of columns: presolve costs more than it saves (3x per solve)
+        _solver.setOptionValue("presolve", "off")
+        # keep every coefficient: landmark coordinates of 1e-9 m must not vanish from some rows
+        # and stay in others (HiGHS drops entries below 1e-9 by default)
+        _solver.setOptionValue("small_matrix_value", 1e-12)
     return _solver
 
 
 def solve(lp: Lp) -> LpResult:
     """Solve with HiGHS (dual simplex by default). Infinite bounds may be given as numpy inf."""
     h = _highs()
+    if not _pass(h, lp):
+        return LpResult("model error", np.zeros(lp.n_col), float("nan"), 0.0)
+    return _run(h, lp.n_col)
+
+
+def solve_then_l1(lp: Lp, columns: np.ndarray, weights: np.ndarray,
+                  tolerance: float) -> tuple[LpResult, LpResult]:
+    """Lexicographic: solve ``lp``, then keep its optimum within ``tolerance * max(1, |opt|)``
+    and minimise ``sum weights * |x[columns]|``, warm-started in the same HiGHS model.
+
+    Returns both results; the second is not run when the first is not optimal.
+    """
+    h = _highs()
+    if not _pass(h, lp):
+        failed = LpResult("model error", np.zeros(lp.n_col), float("nan"), 0.0)
+        return failed, failed
+    first = _run(h, lp.n_col)
+    if first.status != "optimal":
+        return first, first
+    n = len(columns)
+    # t_j >= |x_c|: new columns t with cost w, rows x_c - t_j <= 0 and -x_c - t_j <= 0
+    h.addCols(n, weights.astype(float), np.zeros(n), np.full(n, _INF), 0,
+              np.zeros(n, dtype=np.int32), np.zeros(0, dtype=np.int32), np.zeros(0))
+    t = lp.n_col + np.arange(n, dtype=np.int32)
+    cols = np.empty(4 * n, dtype=np.int32)
+    cols[0::4], cols[1::4], cols[2::4], cols[3::4] = columns, t, columns, t
+    vals = np.tile([1.0, -1.0, -1.0, -1.0], n)
+    h.addRows(2 * n, np.full(2 * n, -_INF), np.zeros(2 * n), 4 * n,
+              np.arange(0, 4 * n, 2, dtype=np.int32), cols, vals)
+    nz = np.flatnonzero(lp.cost).astype(np.int32)
+    bound = first.objective + tolerance * max(1.0, abs(first.objective))
+    h.addRows(1, np.array([-_INF]), np.array([bound]), len(nz), np.zeros(1, dtype=np.int32), nz,
+              lp.cost[nz])
+    h.changeColsCost(len(nz), nz, np.zeros(len(nz)))
+    second = _run(h, lp.n_col + n)
+    return first, LpResult(second.status, second.x[:lp.n_col], second.objective, second.highs_s)
+
+
+def _pass(h: highspy.Highs, lp: Lp) -> bool:
     h.clearModel()
     status = h.passModel(lp.n_col, lp.n_row, len(lp.index), 2, 1, 0.0, lp.cost,
                          _clip(lp.col_lower), _clip(lp.col_upper), _clip(lp.row_lower),
                          _clip(lp.row_upper), lp.start[:-1], lp.index, lp.value,
                          np.zeros(lp.n_col, dtype=np.int32))
-    if status == highspy.HighsStatus.kError:
-        return LpResult("model error", np.zeros(lp.n_col), float("nan"), 0.0)
+    return bool(status != highspy.HighsStatus.kError)
+
+
+def _run(h: highspy.Highs, n_col: int) -> LpResult:
     started = time.perf_counter()
     h.run()
-    elapsed = time.perf_counter() - started
     model_status = h.getModelStatus()
     name = _STATUS.get(model_status, h.modelStatusToString(model_status))
+    for option, value, normal in (("presolve", "on", "off"), ("solver", "ipm", "choose")):
+        if name in ("optimal", "infeasible"):
+            break
+        # simplex may stop undecided on a badly scaled infeasible LP: presolve, then the
+        # interior point method (with crossover) decide it
+        h.setOptionValue(option, value)
+        h.clearSolver()
+        h.run()
+        h.setOptionValue(option, normal)
+        model_status = h.getModelStatus()
+        name = _STATUS.get(model_status, h.modelStatusToString(model_status))
+    elapsed = time.perf_counter() - started
     if name != "optimal":
-        return LpResult(name, np.zeros(lp.n_col), float("nan"), elapsed)
+        return LpResult(name, np.zeros(n_col), float("nan"), elapsed)
     x = np.asarray(h.getSolution().col_value, dtype=float)
     return LpResult(name, x, float(h.getInfo().objective_function_value), elapsed)
 

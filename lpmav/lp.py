@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .errors import CellInfeasible, SolverError
-from .highs import Lp, LpResult, solve
+from .highs import Lp, solve, solve_then_l1
 from .mission import Point
 
 #: Stage 2 may give up this much of the stage-1 objective, relative to max(1, |optimum|).
@@ -185,7 +185,8 @@ def robust_constraints(cell: CellSpec, params: LpParams, *, vary: str | None = N
         # -n.u + c0 h + c1 (-n.v) >= -S  with h = beta - delta - n.p
         add("face", N[j], pos_vel(c0 * N[j], c1 * N[j]), -c0 * (beta[j] - delta), True,
             k1=c0 if (vary == "clearance" and cell.wall[j]) else 0.0)
-    for q, m in cell.corners:
+    # lp.md: corner barriers only when clearance > 0 (and when finding the largest clearance)
+    for q, m in (cell.corners if params.clearance > 0 or vary == "clearance" else ()):
         m_ = np.asarray(m, dtype=float)
         # m.u + c0 h_q + c1 m.v >= -S  with h_q = m.(p - q) - clearance
         add("corner", -m_, pos_vel(-c0 * m_, -c1 * m_),
@@ -324,42 +325,18 @@ def build_lp(cell: CellSpec, params: LpParams, rc: Robust, *, param: bool = Fals
     return lp, lay
 
 
-def _stage2(lp: Lp, lay: _Layout, optimum: float, weights: np.ndarray) -> Lp:
-    """Same LP, objective kept within STAGE2_TOL of ``optimum``, minimising sum w_ij |K1_ij|."""
-    n1 = 4 * lay.m
-    n_col = lp.n_col + n1
-    t = lp.n_col + np.arange(n1)
-    k = lay.k1 + np.arange(n1)
-    r0 = lp.n_row
-    # K1 - t <= 0 and -K1 - t <= 0, then cost . x <= optimum + tol
-    rows = np.concatenate([r0 + np.arange(n1), r0 + np.arange(n1), r0 + n1 + np.arange(n1),
-                           r0 + n1 + np.arange(n1)])
-    cols = np.concatenate([k, t, k, t])
-    vals = np.concatenate([np.ones(n1), -np.ones(n1), -np.ones(n1), -np.ones(n1)])
-    nz = np.flatnonzero(lp.cost)
-    rows = np.concatenate([rows, np.full(len(nz), r0 + 2 * n1)])
-    cols = np.concatenate([cols, nz])
-    vals = np.concatenate([vals, lp.cost[nz]])
-    tol = STAGE2_TOL * max(1.0, abs(optimum))
-    cost = np.concatenate([np.zeros(lp.n_col), weights])
-    return lp.extend(rows, cols, vals, n_col=n_col, n_row=r0 + 2 * n1 + 1, cost=cost,
-                     col_lower=np.concatenate([lp.col_lower, np.zeros(n1)]),
-                     col_upper=np.concatenate([lp.col_upper, np.full(n1, np.inf)]),
-                     row_lower=np.concatenate([lp.row_lower, np.full(2 * n1 + 1, -np.inf)]),
-                     row_upper=np.concatenate([lp.row_upper, np.zeros(2 * n1), [optimum + tol]]))
-
-
 def solve_cell(cell: CellSpec, params: LpParams, cell_id: int = 0) -> CellSolution:
     """Optimal gains of one cell (both stages). Raises CellInfeasible with a diagnosis."""
     started = time.perf_counter()
+    cell = centred(cell)
     rc = robust_constraints(cell, params)
     lp, lay = build_lp(cell, params, rc)
-    first = solve(lp)
+    first, second = solve_then_l1(lp, lay.k1 + np.arange(4 * lay.m), l1_weights(cell),
+                                  STAGE2_TOL)
     if first.status == "infeasible":
         raise CellInfeasible(cell_id, diagnose(cell, params))
     if first.status != "optimal":
         raise SolverError(cell_id, "stage 1", first.status)
-    second = solve(_stage2(lp, lay, first.objective, l1_weights(cell)))
     if second.status != "optimal":  # stage 1's point is feasible for stage 2: should not happen
         raise SolverError(cell_id, "stage 2 (L1 of K1)", second.status)
     K1, K2 = _gains(second.x, lay)
@@ -454,7 +431,7 @@ def _margins(cell: CellSpec, params: LpParams, rc: Robust, K1: np.ndarray, tight
     def worst(mask: np.ndarray) -> float | None:
         if not mask.any():
             return None
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):  # 0/0 where gain = 0: np.where drops it
             eps = np.where(gain[mask] > 0, np.maximum(-tight[mask], 0.0) / gain[mask], np.inf)
         value = float(eps.min())
         return value if math.isfinite(value) else None
@@ -479,6 +456,12 @@ def diagnose(cell: CellSpec, params: LpParams) -> str:
     z, p0 = exit_function(cell)
     depth = float(np.max((np.asarray(cell.vertices) - p0) @ z))
     limit = "max_speed" if params.order == 1 else "max_accel"
+    if params.order == 2 and cell.exit_face is None and params.c_v[1] != params.c_b[1]:
+        # at the goal h = V = 0 for every velocity in the box, so the two goal faces' barriers
+        # give K2' n = -c_b[1] n and the Lyapunov constraint K2' z = -c_v[1] z, z between them
+        return (f"goal (order 2): at the goal the barriers need K2 = -c_b[1] and the Lyapunov "
+                f"function K2 = -c_v[1] along the exit direction; with c_b[1] = "
+                f"{params.c_b[1]:g} set c_v[1] = {params.c_b[1]:g}")
     if _feasible_without_clf(cell, params):
         return _diagnose_clf(cell, params, depth)
     if params.clearance > 0:
@@ -568,6 +551,24 @@ def _faces(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _tuple2(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(v) for v in row) for row in a)
+
+
+def centred(cell: CellSpec) -> CellSpec:
+    """The cell moved so that its vertices' mean is the origin.
+
+    The law sees only relative vectors (``y = l - p``), so the LP's gains and optimum are the same
+    in any translated frame; near the origin the coefficients are well scaled even for a cell far
+    from the mission origin.
+    """
+    n = len(cell.vertices)
+    cx = sum(v[0] for v in cell.vertices) / n
+    cy = sum(v[1] for v in cell.vertices) / n
+
+    def move(p: Point) -> Point:
+        return (p[0] - cx, p[1] - cy)
+
+    return replace(cell, vertices=tuple(map(move, cell.vertices)),
+                   landmarks=tuple(map(move, cell.landmarks)))
 
 
 def spec_from_polygon(vertices: Sequence[Point], *, exit_face: int | None,

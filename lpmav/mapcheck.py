@@ -77,7 +77,8 @@ def check(mission: Mission) -> None:
 def check_polygon(polygon: Polygon, at: str, source: str, tol: Tolerances) -> None:
     """A polygon must be simple (no self-intersection) and enclose an area."""
     ring = LinearRing(polygon)
-    if not ring.is_simple:
+    # collinear vertices make a degenerate ring, which GEOS also calls not simple: say zero area
+    if not ring.is_simple and shapely.MultiPoint(polygon).convex_hull.area > tol.area:
         raise MissionError(source, at, "polygon is self-intersecting")
     area = abs(_signed_area(polygon))
     if area <= tol.area:
@@ -166,7 +167,8 @@ def _check_obstacles_apart(obstacles: Sequence[Polygon], source: str, tol: Toler
     left, right = tree.query(polys, predicate="dwithin", distance=tol.length)
     for i, j in zip(left.tolist(), right.tolist()):
         if i < j:
-            what = "overlaps" if polys[i].intersects(polys[j]) else "touches"
+            # sharing an edge or a point is touching; only a common area is overlapping
+            what = "overlaps" if polys[i].intersection(polys[j]).area > tol.area else "touches"
             raise MissionError(source, f"map.obstacles[{j}]", f"{what} map.obstacles[{i}]; "
                                "merge them into one obstacle or keep them apart")
 

@@ -188,8 +188,11 @@ def landmarks(cells: Sequence[Sequence[Point]]) -> tuple[tuple[Point, ...], tupl
 
 # --- YAML -----------------------------------------------------------------------------------
 
-class _StrictLoader(yaml.SafeLoader):
-    """SafeLoader that rejects duplicate keys and reads 1e-3 as a number (YAML 1.2 floats)."""
+class _StrictLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """SafeLoader that rejects duplicate keys and reads 1e-3 as a number (YAML 1.2 floats).
+
+    Built on libyaml's parser when PyYAML has it (ten times faster on large floors).
+    """
 
 
 def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict:

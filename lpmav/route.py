@@ -34,7 +34,7 @@ class Routing:
         here = self.distance[cell]
         if not isinstance(self.exits[cell], FaceExit) or here == 0.0:
             return []
-        centroids = [centroid(c) for c in dec.cells]
+        centroids = _Centroids(dec)
         options = []
         for n, w in _edges(dec, centroids, cell):
             if self.distance[n] < here and n != self.exits[cell].next:
@@ -75,7 +75,21 @@ def _midpoint(dec: Decomposition, cell: int, face: int) -> Point:
     return ((x0 + x1) / 2, (y0 + y1) / 2)
 
 
-def _edges(dec: Decomposition, centroids: Sequence[Point], a: int) -> Iterable[tuple[int, float]]:
+class _Centroids:
+    """Cell centroids computed on first use (routing looks at a few cells at a time)."""
+
+    def __init__(self, dec: Decomposition) -> None:
+        self.dec = dec
+        self.cache: dict[int, Point] = {}
+
+    def __getitem__(self, i: int) -> Point:
+        if i not in self.cache:
+            self.cache[i] = centroid(self.dec.cells[i])
+        return self.cache[i]
+
+
+def _edges(dec: Decomposition, centroids: Sequence[Point] | _Centroids,
+           a: int) -> Iterable[tuple[int, float]]:
     for b in sorted({n for n in dec.neighbors[a] if n is not None}):
         face = face_between(dec, a, b)
         assert face is not None
