@@ -233,6 +233,8 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
     room, at least three clearances deep (a thinner quad would lie in the clearance band)."""
     cap = max(limit / 3, 3 * clearance) if limit is not None else math.inf
     goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
+    if goal is not None and any(goal in ring for ring in rings):
+        goal_room = math.inf  # a goal on a wall (a door) is a ring vertex: no quad can hold it
     dirs, depth = [], []
     for ring in rings:
         n = len(ring)
