@@ -93,6 +93,7 @@ class Telemetry:
     position_t: float = -math.inf
     attitude: tuple[float, float, float] | None = None
     landed_state: int = 0
+    landed_state_t: float = -math.inf
     fixes: dict[int, tuple[tuple[float, float], float]] = field(default_factory=dict)
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)
@@ -121,6 +122,7 @@ class Flight:
         self.overruns = 0
         self.flying = False
         self.airborne = False
+        self.airborne_t = math.inf  # when the altitude that made us airborne arrived
         self.streaming = False  # send hover setpoints while waiting (PX4 start and stops)
         self._last_stream = -math.inf
         self._landmarks = {i: p for i, p in enumerate(table.landmarks)}
@@ -186,7 +188,8 @@ class Flight:
             self._request_mode(want)
             self._arm()
             self.flying = True
-            self._command_ack(mav.MAV_CMD_NAV_TAKEOFF, lambda: self.link.takeoff(self.altitude_m))
+            self._command_until(mav.MAV_CMD_NAV_TAKEOFF, lambda: self.link.takeoff(self.altitude_m),
+                                self._climbing)
             self._climb()
 
     def _wait_for_pilot(self, want: str) -> None:
@@ -245,7 +248,7 @@ class Flight:
                               f"{self.o.takeoff_timeout_s:g} s")
             self._check_vehicle()
             self._pump(self.period_s)  # PX4 climbs on the stream; ArduPilot on its takeoff
-        self.airborne = True
+        self.airborne, self.airborne_t = True, self.tm.position_t
         self._event("airborne", f"at {self.tm.altitude_m:.2f} m")
 
     # --- the mission loop ---------------------------------------------------------------------
@@ -369,7 +372,10 @@ class Flight:
                           recover=False)
         if self.flying and not self.tm.armed:
             raise Aborted("the vehicle disarmed unexpectedly", recover=False)
-        if self.airborne and self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+        # only a landed state sent after we saw the vehicle up there: one from before the takeoff
+        # is still the latest if the link lost those sent during the climb
+        if (self.airborne and self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+                and self.tm.landed_state_t > self.airborne_t):
             raise Aborted("the vehicle landed unexpectedly", recover=False)
 
     def _finish(self, reason: str) -> Outcome:
@@ -400,7 +406,8 @@ class Flight:
         self.airborne = False  # landing is now expected
         self.streaming = False
         self._event("land", "landing")
-        self.link.land()
+        self._command_until(mav.MAV_CMD_NAV_LAND, self.link.land,
+                            lambda: self.tm.mode == "LAND" or not self.tm.armed)
         self._pump_until(lambda: self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
                          or not self.tm.armed, self.o.land_timeout_s)
         if self.tm.armed and self.tm.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
@@ -447,6 +454,29 @@ class Flight:
                           recover=self.flying)
         return result
 
+    def _command_until(self, command: int, send: Callable[[], None], done: Callable[[], bool],
+                       *, attempts: int = 5, timeout_s: float = 0.5) -> None:
+        """Send a command until it is answered or its effect shows (``done``): over a lossy link
+        the command or its COMMAND_ACK may be lost (MAVSDK likewise retries after 0.5 s). A
+        refused first try raises; a refused retry only if the effect does not show, since an
+        earlier try may have been obeyed (ArduPilot refuses a second takeoff once climbing)."""
+        for attempt in range(attempts):
+            result = self._command_ack(command, send, accept_failure=attempt > 0,
+                                       timeout_s=timeout_s)
+            if result == mav.MAV_RESULT_ACCEPTED or done():
+                return
+            if result is not None:
+                self._pump_until(done, 1.0)
+                if done():
+                    return
+                why = self.tm.texts[-1] if self.tm.texts else ""
+                raise Aborted(f"command {_command(command)} refused ({_result(result)}) "
+                              f"{why}".strip(), recover=self.flying)
+
+    def _climbing(self) -> bool:
+        return (self.tm.altitude_m or 0.0) > 0.05 or self.tm.landed_state in (
+            mav.MAV_LANDED_STATE_TAKEOFF, mav.MAV_LANDED_STATE_IN_AIR)
+
     def _handle_all(self) -> None:
         now = self.clock()
         for msg in self.link.receive():
@@ -480,7 +510,7 @@ class Flight:
             if all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
                 self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
         elif kind == "EXTENDED_SYS_STATE":
-            self.tm.landed_state = msg.landed_state
+            self.tm.landed_state, self.tm.landed_state_t = msg.landed_state, now
         elif kind == "LANDING_TARGET":
             self._fix(msg, now)
         elif kind == "COMMAND_ACK":

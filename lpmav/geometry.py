@@ -8,7 +8,7 @@ minimum rotated rectangle, and T-junctions repaired so that neighbours share who
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,136 +81,139 @@ def build(cells: Sequence[Polygon]) -> Decomposition:
 def auto_cells(mission: Mission) -> list[Polygon]:
     """Convex cells tiling the free space of a mission with ``cells: auto``.
 
-    A conforming Delaunay triangulation of the walls' vertices, the goal and (with
-    ``max_cell_size``) wall subdivisions and an interior lattice, merged greedily into convex
-    cells (Hertel-Mehlhorn, longest shared edge first) within ``max_cell_size``.
+    A boundary layer of quadrilaterals along every wall, the rest of the free space triangulated
+    (Delaunay, with the goal and, with ``max_cell_size``, an interior lattice as Steiner points),
+    then merged greedily into convex cells (Hertel-Mehlhorn, longest shared edge first) within
+    ``max_cell_size``.
     """
     free = free_space(mission)
     tol = tolerances(mission.boundary).length
     limit = mission.max_cell_size
     goal = mission.objective.point if isinstance(mission.objective, Goal) else None
     pool = _VertexPool()
-    mesh = conforming_triangles(free, limit, goal, tol, mission.vehicle.clearance)
-    cells = [pool.cycle(t) for t in mesh.triangles]
-    keep = frozenset({pool.index[goal]} if goal is not None else ())
-    walls = frozenset(pool.index[p] for p in mesh.walls if p in pool.index)
-    layer = frozenset(pool.index[p] for p in mesh.layer if p in pool.index)
-    spurs = frozenset((pool.index[a], pool.index[b]) for a, b in mesh.spurs
-                      if a in pool.index and b in pool.index)
-    # first rebuild the layer quads (their diagonals join a wall vertex to a layer point)
-    cells = _merge(cells, pool, limit, keep, relaxed=True,
-                   only=lambda a, b: ((a in walls and b in layer) or (b in walls and a in layer))
-                   and (a, b) not in spurs and (b, a) not in spurs)
+    quads, triangles = layered_mesh(free, limit, goal, tol, mission.vehicle.clearance)
+    cells = [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
+    keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
     cells = _merge(cells, pool, limit, keep)
     return [tuple(pool.points[k] for k in cell)
             for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
 
 
-@dataclass(frozen=True, slots=True)
-class _Mesh:
-    """A conforming triangulation with its boundary layer: ``walls`` are the wall vertices,
-    ``layer`` the other vertices of the layer quads, ``spurs`` the wall-vertex-to-layer edges."""
-
-    triangles: list[list[Point]]
-    walls: set[Point]
-    layer: set[Point]
-    spurs: set[tuple[Point, Point]]
+_TRIANGULATION_FAILED = ("could not triangulate the free space (walls too close to each other "
+                         "for their length); simplify the map or give explicit cells")
 
 
-def conforming_triangles(free: ShPolygon, limit: float | None, goal: Point | None,
-                         tol: float, clearance: float = 0.0) -> _Mesh:
-    """Delaunay triangles of the free space with a boundary layer of quadrilaterals.
+def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
+                 clearance: float = 0.0) -> tuple[list[list[Point]], list[list[Point]]]:
+    """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
     Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
-    bisector into the free space, and consecutive spur ends are joined: the quadrilaterals
-    between a wall piece and its offset are the only cells that touch that wall, so every cell
+    bisector into the free space, and consecutive spur ends are joined: the quadrilateral
+    between a wall piece and its offset is the only cell that touches that piece, so every cell
     at a wall vertex has a wall face there (lp.md's barriers guard faces and reflex corners, not
-    a cell that touches a wall at a vertex alone). Inside the layer, an interior lattice of
-    spacing ``limit / 2`` is added when ``limit`` is given. A constraint edge missing from the
-    Delaunay triangulation is halved until it appears (segment recovery, as in Ruppert's).
+    a cell that touches a wall at a vertex alone). The region inside the offset rings is
+    triangulated from the offset points, the goal and (with ``limit``) a lattice of spacing
+    ``limit / 2``; an offset edge missing from the triangulation is halved, with its quad
+    (segment recovery, as in Ruppert's). The quads are not triangulated: their vertices would
+    make cocircular sets whose Delaunay diagonal is a coin toss.
     """
     from scipy.spatial import Delaunay
 
     step = limit / 2 if limit is not None else math.inf
     rings = _wall_rings(free, step, goal, tol)
     offsets = _layer(free, rings, limit, goal, clearance)
-    segments: list[tuple[Point, Point]] = []
-    spurs: set[tuple[Point, Point]] = set()
-    quad_wall: dict[tuple[Point, Point], tuple[Point, Point]] = {}  # offset edge -> wall piece
+    quads: dict[tuple[Point, Point], list[Point]] = {}  # inner (offset) edge -> its quad
     for ring, offset in zip(rings, offsets):
         n = len(ring)
         for k in range(n):
-            segments.append((ring[k], ring[(k + 1) % n]))
-            segments.append((offset[k], offset[(k + 1) % n]))
-            segments.append((ring[k], offset[k]))
-            spurs.add((ring[k], offset[k]))
-            quad_wall[(offset[k], offset[(k + 1) % n])] = (ring[k], ring[(k + 1) % n])
-    walls = {p for ring in rings for p in ring}
-    layer = {p for offset in offsets for p in offset}
-    pts = walls | layer
-    if goal is not None:
+            a, b = offset[k], offset[(k + 1) % n]
+            for q in _halved_to(limit, [ring[k], ring[(k + 1) % n], b, a]):
+                quads[(q[3], q[2])] = q
+    offsets = _inner_rings(rings, quads)
+    inner = ShPolygon(offsets[0], offsets[1:])
+    if not inner.is_valid or inner.area <= 0:
+        raise MissionError("", "map", _TRIANGULATION_FAILED)
+    pts = {p for offset in offsets for p in offset}
+    if goal is not None and inner.contains(shapely.Point(goal)):
         pts.add(goal)
     if limit is not None:
-        band = shapely.union_all([shapely.Polygon(list(r) + list(reversed(o)))
-                                  for r, o in zip(rings, offsets)]).buffer(step / 4)
-        pts |= {p for p in _lattice(free, step) if not band.contains(shapely.Point(p))}
+        edge = inner.boundary
+        pts |= {p for p in _lattice(free, step) if inner.contains(shapely.Point(p))
+                and edge.distance(shapely.Point(p)) >= step / 4}
     budget = 20 * len(pts) + 1000
     for _ in range(64):
-        if len(pts) > budget:
-            break
-        coords = np.array(sorted(pts))
-        tri = Delaunay(coords)
-        edges = set()
-        for a, b, c in tri.simplices.tolist():
-            edges.update({(a, b), (b, a), (b, c), (c, b), (c, a), (a, c)})
-        index = {tuple(p): k for k, p in enumerate(coords.tolist())}
-        missing = [seg for seg in segments if (index[seg[0]], index[seg[1]]) not in edges]
+        triangles = _inner_triangles(Delaunay, sorted(pts), inner, tol)
+        edges = {e for t in triangles for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+        # a quad [v, w, b, a] runs b -> a along its inner edge, the triangle beside it a -> b
+        missing = [e for e in quads if e not in edges]
         if not missing:
             break
-        for seg in missing:
-            if seg not in segments:
-                continue  # already split with its quad this round
-            m = _split(segments, seg, pts)
-            if seg[0] in walls and seg[1] in walls:
-                walls.add(m)
-            else:
-                layer.add(m)
-            if seg in spurs:
-                spurs.discard(seg)
-                spurs.update({(seg[0], m), (m, seg[1])})
-            wall = quad_wall.pop(seg, None)
-            if wall is not None and wall in segments:
-                # split the whole quad: a midpoint on its inner edge alone would be a straight
-                # vertex beside a face that may be an exit (S_l = 0 there)
-                f = _split(segments, wall, pts)
-                walls.add(f)
-                segments.append((f, m))
-                spurs.add((f, m))
-                quad_wall[(seg[0], m)] = (wall[0], f)
-                quad_wall[(m, seg[1])] = (f, wall[1])
+        if len(pts) + len(missing) > budget:
+            raise MissionError("", "map", _TRIANGULATION_FAILED)
+        for a, b in missing:
+            # halve the quad: a midpoint on its inner edge alone would be a straight vertex
+            # beside a face that may be an exit (S_l = 0 there)
+            for q in _halves(quads.pop((a, b))):
+                quads[(q[3], q[2])] = q
+            pts.add(_mid(a, b))
     else:
-        raise MissionError("", "map", "could not triangulate the free space (walls too close "
-                           "to each other for their length); simplify the map or give cells")
-    if len(pts) > budget:
-        raise MissionError("", "map", "could not triangulate the free space (walls too close "
-                           "to each other for their length); simplify the map or give cells")
+        raise MissionError("", "map", _TRIANGULATION_FAILED)
+    return list(quads.values()), [list(t) for t in triangles]
+
+
+def _inner_triangles(delaunay: type, pts: list[Point], inner: ShPolygon,
+                     tol: float) -> list[tuple[Point, Point, Point]]:
+    """Delaunay triangles of ``pts`` inside ``inner``, counter-clockwise."""
+    coords = np.array(pts)
+    tri = delaunay(coords)
     out = []
     for a, b, c in tri.simplices.tolist():
-        ring = [tuple(coords[a]), tuple(coords[b]), tuple(coords[c])]
-        cx, cy = (sum(p[0] for p in ring) / 3, sum(p[1] for p in ring) / 3)
-        if abs(signed_area(ring)) > tol * tol and shapely.contains_xy(free, cx, cy):
-            out.append([(float(x), float(y)) for x, y in ring])
-    return _Mesh(out, walls, layer, spurs)
+        t = (pts[a], pts[b], pts[c])
+        area = signed_area(t)
+        cx, cy = (t[0][0] + t[1][0] + t[2][0]) / 3, (t[0][1] + t[1][1] + t[2][1]) / 3
+        if abs(area) > tol * tol and shapely.contains_xy(inner, cx, cy):
+            out.append(t if area > 0 else (t[0], t[2], t[1]))
+    return out
 
 
-def _split(segments: list[tuple[Point, Point]], seg: tuple[Point, Point],
-           pts: set[Point]) -> Point:
-    """Replace a constraint segment by its two halves; returns the midpoint."""
-    segments.remove(seg)
-    m = ((seg[0][0] + seg[1][0]) / 2, (seg[0][1] + seg[1][1]) / 2)
-    segments.extend([(seg[0], m), (m, seg[1])])
-    pts.add(m)
-    return m
+def _jitter(p: Point) -> float:
+    """A fixed pseudo-random number in [-1, 1] for a point: puts lattices and offsets in general
+    position (no collinear rows, no cocircular squares) so that Delaunay has no ties to break."""
+    h = math.sin(p[0] * 12.9898 + p[1] * 78.233) * 43758.5453
+    return 2.0 * (h - math.floor(h)) - 1.0
+
+
+def _mid(p: Point, q: Point) -> Point:
+    return ((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
+
+
+def _halves(quad: list[Point]) -> list[list[Point]]:
+    """A layer quad [v, w, b, a] (wall v-w, inner edge b-a) cut in two across the middle."""
+    v, w, b, a = quad
+    f, m = _mid(v, w), _mid(a, b)
+    return [[v, f, m, a], [f, w, b, m]]
+
+
+def _halved_to(limit: float | None, quad: list[Point]) -> list[list[Point]]:
+    """The quad, halved until every piece's diameter is within ``limit``."""
+    if limit is None or diameter(quad) <= limit:
+        return [quad]
+    return [q for half in _halves(quad) for q in _halved_to(limit, half)]
+
+
+def _inner_rings(rings: list[list[Point]],
+                 quads: dict[tuple[Point, Point], list[Point]]) -> list[list[Point]]:
+    """Each ring's offset polyline through every quad's inner vertices, in ring order."""
+    after = {a: b for (a, b) in quads}  # key (a, b): inner edge from a to b, ring direction
+    out = []
+    for ring in rings:
+        start = next(q[3] for q in quads.values() if q[0] == ring[0])
+        line, p = [start], after[start]
+        while p != start:
+            line.append(p)
+            p = after[p]
+        out.append(line)
+    return out
 
 
 def _wall_rings(free: ShPolygon, step: float, goal: Point | None,
@@ -244,7 +247,7 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
             m, half = _bisector(u, v, w)
             reach = _ray_reach(free, v, m)
             d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
-            length = min(cap, reach / 2.5)
+            length = min(cap, reach / 2.5) * (1 + 0.02 * _jitter(v))
             if goal is not None and math.dist(v, goal) < 3 * length + goal_room:
                 length = min(length, 0.5 * goal_room)
             l_ring.append(length)
@@ -288,6 +291,12 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             owner.append(((i, k), (i, (k + 1) % n)))
     lines = shapely.linestrings([[a, b] for a, b in segs])
     bad: set[tuple[int, int]] = set()
+    for i, (ring, off) in enumerate(zip(rings, offsets)):
+        n = len(ring)
+        for k in range(n):
+            quad = [ring[k], ring[(k + 1) % n], off[(k + 1) % n], off[k]]
+            if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= 1e-6:
+                bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
     inside = shapely.covered_by(lines, free)
     for j in np.flatnonzero(~inside).tolist():
         bad.update(owner[j])
@@ -349,7 +358,8 @@ def _lattice(free: ShPolygon, step: float) -> set[Point]:
     inside = shapely.contains_xy(free, grid[:, 0], grid[:, 1])
     grid = grid[inside]
     far = shapely.distance(free.boundary, shapely.points(grid)) >= step / 3
-    return {(float(x), float(y)) for x, y in grid[far]}
+    return {(float(x) + 0.05 * step * _jitter((x, y)), float(y) + 0.05 * step * _jitter((y, x)))
+            for x, y in grid[far]}
 
 
 class _VertexPool:
@@ -374,16 +384,13 @@ class _VertexPool:
 
 
 def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
-           keep: frozenset[int] = frozenset(), *, relaxed: bool = False,
-           only: Callable[[int, int], bool] | None = None) -> list[list[int]]:
+           keep: frozenset[int] = frozenset()) -> list[list[int]]:
     """Hertel-Mehlhorn: drop shared edges, longest first, while the union stays convex.
 
     The union must turn strictly at every vertex another cell also uses: a straight vertex there
     would put a face in line with a neighbour's face, and when either is an exit face the exit
-    line's own barrier forbids crossing it (S_l = 0, or infeasible with a clearance). ``relaxed``
-    allows straight vertices (used to rebuild the layer quads, whose recovered edges may carry
-    midpoints). A vertex in ``keep`` (the goal) never joins two of its cells. ``only`` limits the
-    edges considered.
+    line's own barrier forbids crossing it (S_l = 0, or infeasible with a clearance). A vertex
+    in ``keep`` (the goal) never joins two of its cells.
     """
     pts = pool.points
     alive: dict[int, list[int]] = dict(enumerate(cells))
@@ -393,8 +400,7 @@ def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
         for a, b in zip(cyc, cyc[1:] + cyc[:1]):
             owner[(a, b)] = c
             users.setdefault(a, set()).add(c)
-    diagonals = sorted({(min(a, b), max(a, b)) for (a, b) in owner
-                        if (b, a) in owner and (only is None or only(a, b))},
+    diagonals = sorted({(min(a, b), max(a, b)) for (a, b) in owner if (b, a) in owner},
                        key=lambda e: (-math.dist(pts[e[0]], pts[e[1]]), e))
     for a, b in diagonals:
         p, q = owner.get((a, b)), owner.get((b, a))
@@ -405,7 +411,7 @@ def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
         merged = _join(alive[p], alive[q], a, b)
         if merged is None:
             continue
-        shared = set() if relaxed else {v for v in (a, b) if users[v] - {p, q}}
+        shared = {v for v in (a, b) if users[v] - {p, q}}
         if not _convex_at(merged, pts, (a, b), strict=shared):
             continue
         if limit is not None and diameter([pts[k] for k in merged]) > limit:

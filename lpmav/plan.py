@@ -11,7 +11,7 @@ from . import __version__
 from .errors import CellInfeasible, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
-from .geometry import Decomposition, decompose
+from .geometry import Decomposition, decompose, diameter
 from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, certify, solve_cell
 from .mission import Goal, Mission
 from .route import Routing, route
@@ -71,8 +71,41 @@ def cell_specs(dec: Decomposition, routing: Routing) -> list[CellSpec]:
     return specs
 
 
+#: Auto cells too large to be feasible are re-planned this many times, each time with a
+#: max_cell_size of REFINE_FACTOR times the largest failing cell's diameter.
+REFINE_ROUNDS = 4
+REFINE_FACTOR = 0.7
+
+
 def plan(mission: Mission, *, progress: Progress | None = None) -> PlanResult:
-    """Plan a checked mission. Raises PlanInfeasible listing every infeasible cell."""
+    """Plan a checked mission. Raises PlanInfeasible listing every infeasible cell.
+
+    With ``cells: auto``, cells that cannot be made feasible are refined: the mission is
+    re-planned with a smaller ``max_cell_size`` (at most REFINE_ROUNDS times), and a warning
+    says so.
+    """
+    notes: list[str] = []
+    for _ in range(REFINE_ROUNDS):
+        try:
+            result = _plan_once(mission, progress)
+        except _Refine as r:
+            notes.append(f"cells {list(r.cells)[:8]} were infeasible at this size: re-planned "
+                         f"with map.max_cell_size {r.size:.2f} m")
+            mission = replace(mission, max_cell_size=r.size)
+            continue
+        return replace(result, warnings=tuple(notes) + result.warnings)
+    return _plan_once(mission, progress, refine=False)
+
+
+class _Refine(Exception):
+    """Auto cells too large: plan again with ``size``."""
+
+    def __init__(self, size: float, cells: tuple[int, ...]) -> None:
+        super().__init__(size)
+        self.size, self.cells = size, cells
+
+
+def _plan_once(mission: Mission, progress: Progress | None, *, refine: bool = True) -> PlanResult:
     t0 = time.perf_counter()
     dec = decompose(mission)
     t1 = time.perf_counter()
@@ -93,6 +126,15 @@ def plan(mission: Mission, *, progress: Progress | None = None) -> PlanResult:
         if progress is not None:
             progress(i + 1, len(specs))
     if failures:
+        floor = max(4 * mission.vehicle.clearance, 0.5)
+        # smaller cells help progress (depth * c_v <= u_max), not a clearance too wide for a passage
+        if refine and mission.cells is None and all(
+                f.reason.startswith("progress") for f in failures):
+            size = REFINE_FACTOR * max(diameter(dec.cells[f.cell]) for f in failures)
+            if mission.max_cell_size is not None:
+                size = min(size, REFINE_FACTOR * mission.max_cell_size)
+            if size >= floor:
+                raise _Refine(size, tuple(f.cell for f in failures))
         raise PlanInfeasible(tuple(failures))
     routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
     t3 = time.perf_counter()

@@ -14,6 +14,14 @@
   ``--range``), one ``LANDING_TARGET`` per frame at ``--fix-rate`` (20 Hz), while the altitude is
   at least ``--fix-min-alt`` (0.3 m), from the mock's own world, with ``--noise``/``--dropout``.
 - Truth (``truth.py``): ``t,east,north,up,v_east,v_north,v_up,armed,mode,yaw_deg,cell`` per step.
+- Test faults (``faults.py``), all off by default, timed in vehicle seconds since takeoff (the
+  first step at which the armed vehicle is off the floor): ``--fix-blackout T,DUR`` sends no
+  ``LANDING_TARGET`` during ``[T, T+DUR)``; ``--link-cut T,DUR`` drops every packet both ways
+  during it; ``--pilot-mode T,MODE`` flips the "RC mode switch" at T (the flavor's STATUSTEXT and
+  heartbeat ``custom_mode``, no ``COMMAND_ACK``; MODE is a mode name or label, e.g. LOITER, POSCTL,
+  HOLD); ``--deny-arm`` refuses every arming request as the flavor refuses a failed pre-arm check
+  (ArduPilot ``MAV_RESULT_FAILED`` "PreArm: Hardware safety switch"; PX4
+  ``MAV_RESULT_TEMPORARILY_REJECTED`` "Preflight Fail: Press safety button first").
 """
 import os
 

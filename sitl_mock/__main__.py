@@ -16,6 +16,8 @@ from types import FrameType
 from typing import NoReturn
 
 from . import fixes as fx
+from .faults import Faults, PilotSwitch, Window
+from .flavor import FLAVORS
 from .link import Link, LinkError, LinkFaults, check_address
 from .runner import Config, Mock
 from .world import World, WorldError, cell_of, centroid, load_world
@@ -25,10 +27,14 @@ Frames: the mock's local NED frame is its world's mission frame (north = y, east
 -altitude). Vehicle rates and timeouts run on vehicle time (--speedup); --latency and --loss act on
 the network, on the wall clock. Fixes: one LANDING_TARGET per landmark of the cell the vehicle is in
 and of its neighbouring cells (or within --range), --fix-rate times a second, above --fix-min-alt.
+Test faults (all off by default): --fix-blackout, --link-cut and --pilot-mode are timed in vehicle
+seconds since takeoff (the first moment the armed vehicle leaves the floor); --deny-arm refuses
+every arming request as the flavor refuses a failed pre-arm check.
 
 example:
   python -m sitl_mock world.yaml --link udpout:127.0.0.1:14550 --flavor px4 --speedup 2 \\
       --noise 0.02 --truth truth.csv --seed 1
+  python -m sitl_mock world.yaml --speedup 2 --fix-blackout 3,4 --pilot-mode 12,LOITER
 """
 
 
@@ -72,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, metavar="N", help="seed fix noise, dropout and loss")
     _add_fix_options(p)
     _add_vehicle_options(p)
+    _add_fault_options(p)
     return p
 
 
@@ -99,9 +106,31 @@ def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--debug", action="store_true", help="show a traceback on internal errors")
 
 
+def _add_fault_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("test faults", "off by default; T and DUR are vehicle seconds "
+                             "since takeoff (the armed vehicle first off the floor)")
+    g.add_argument("--fix-blackout", type=_window, metavar="T,DUR",
+                   help="send no LANDING_TARGET fixes during [T, T+DUR)")
+    g.add_argument("--link-cut", type=_window, metavar="T,DUR",
+                   help="drop every packet, both ways, during [T, T+DUR)")
+    g.add_argument("--pilot-mode", type=_pilot_switch, metavar="T,MODE",
+                   help="at T the pilot flips the RC mode switch to MODE (STATUSTEXT and "
+                        "heartbeat, no COMMAND_ACK), e.g. LOITER (ArduPilot), POSCTL or HOLD "
+                        "(PX4)")
+    g.add_argument("--deny-arm", action="store_true",
+                   help="refuse every arming request with the flavor's pre-arm failure "
+                        "(ArduPilot: PreArm: Hardware safety switch; PX4: Preflight Fail: "
+                        "Press safety button first)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the mock; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.pilot_mode is not None and FLAVORS[args.flavor].find_mode(args.pilot_mode.mode) is None:
+        names = ", ".join(m.name for m in FLAVORS[args.flavor].modes)
+        parser.error(f"--pilot-mode: {args.flavor} has no mode {args.pilot_mode.mode!r} "
+                     f"(modes: {names})")
     try:
         world = load_world(args.world)
         start = _start(world, args.start, args.world.name)
@@ -156,6 +185,8 @@ def _config(args: argparse.Namespace, start: tuple[float, float]) -> Config:
     return Config(link=args.link, flavor=args.flavor, start=start, yaw_deg=args.yaw,
                   speedup=args.speedup, fix=fix,
                   faults=LinkFaults(loss=args.loss, latency_s=args.latency / 1000.0),
+                  hooks=Faults(fix_blackout=args.fix_blackout, link_cut=args.link_cut,
+                               pilot_mode=args.pilot_mode, deny_arm=args.deny_arm),
                   truth=args.truth, seed=args.seed, sysid=args.sysid,
                   ready_after_s=args.ready_after, duration_wall_s=args.duration)
 
@@ -184,6 +215,23 @@ def _point(text: str) -> tuple[float, float]:
     if not all(map(_finite, (x, y))):
         raise argparse.ArgumentTypeError(f"expected finite X,Y, got {text!r}")
     return (x, y)
+
+
+def _window(text: str) -> Window:
+    try:
+        start, duration = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected T,DUR in seconds, got {text!r}") from None
+    if not (_finite(start) and _finite(duration)) or start < 0 or duration <= 0:
+        raise argparse.ArgumentTypeError(f"expected T >= 0 and DUR > 0 seconds, got {text!r}")
+    return Window(start, duration)
+
+
+def _pilot_switch(text: str) -> PilotSwitch:
+    at, _, mode = text.partition(",")
+    if not mode.strip():
+        raise argparse.ArgumentTypeError(f"expected T,MODE (e.g. 10,LOITER), got {text!r}")
+    return PilotSwitch(_nonnegative(at), mode.strip())
 
 
 def _finite(x: float) -> bool:

@@ -72,9 +72,11 @@ class Autopilot:
     force_arm: ClassVar[int]
 
     def __init__(self, world: World, *, home: tuple[float, float], sysid: int = 1,
-                 compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1, ready_after_s: float = 4.0) -> None:
+                 compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1, ready_after_s: float = 4.0,
+                 deny_arm: bool = False) -> None:
         self.world, self.home, self.sysid, self.compid = world, home, sysid, compid
         self.ready_after_s = ready_after_s
+        self.deny_arm = deny_arm  # test hook (faults.py): every arming request fails a check
         self.ready = ready_after_s <= 0
         self.armed = False
         self.mode = self.mode_named(self.initial_mode)
@@ -106,6 +108,10 @@ class Autopilot:
 
     def arm_refusal(self, state: State) -> Refusal | None:
         """Why arming is refused now (result, STATUSTEXT), or None."""
+        raise NotImplementedError
+
+    def arm_denied(self) -> Refusal:
+        """The refusal of a pre-arm check that keeps failing (``--deny-arm``)."""
         raise NotImplementedError
 
     def disarm_refusal(self, state: State) -> Refusal | None:
@@ -141,6 +147,12 @@ class Autopilot:
     def mode_named(self, name: str) -> Mode:
         """The flavor's mode called ``name``."""
         return next(m for m in self.modes if m.name == name)
+
+    @classmethod
+    def find_mode(cls, text: str) -> Mode | None:
+        """The mode whose name or label is ``text`` (any case): "LOITER", "hold", "Position"."""
+        wanted = text.strip().lower()
+        return next((m for m in cls.modes if wanted in (m.name.lower(), m.label.lower())), None)
 
     def param(self, name: str) -> float:
         """Current value of a parameter."""
@@ -254,6 +266,11 @@ class Autopilot:
     def on_mode_entry(self, mode: Mode, state: State) -> None:
         """Flavor hook run when a mode is entered."""
 
+    def pilot_switch(self, mode: Mode, state: State) -> Out:
+        """The pilot selects ``mode`` on the RC switch (``--pilot-mode``): checked and announced
+        like a requested mode change, but there is no command, so no COMMAND_ACK."""
+        return self._mode_request(mode, state)[1]
+
     def arm(self, state: State) -> Out:
         """Arm (no checks)."""
         self.armed, self.landed, self.took_off = True, state.on_ground, not state.on_ground
@@ -345,7 +362,10 @@ class Autopilot:
         if p[0] == 1.0:
             if self.armed:
                 return mavlink.MAV_RESULT_ACCEPTED, []
-            refusal = None if forced else self.arm_refusal(state)
+            if self.deny_arm:
+                refusal: Refusal | None = self.arm_denied()
+            else:
+                refusal = None if forced else self.arm_refusal(state)
             if refusal is not None:
                 return refusal[0], [self._say(mavlink.MAV_SEVERITY_CRITICAL, refusal[1])]
             return mavlink.MAV_RESULT_ACCEPTED, self.arm(state)

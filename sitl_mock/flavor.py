@@ -88,6 +88,10 @@ class ArduCopter(Autopilot):
             return mavlink.MAV_RESULT_FAILED, "Arm: Mode not armable"
         return None
 
+    def arm_denied(self) -> Refusal:
+        """AP_Arming's hardware safety switch check, reported as every pre-arm failure is."""
+        return mavlink.MAV_RESULT_FAILED, "PreArm: Hardware safety switch"
+
     def disarm_refusal(self, state: State) -> Refusal | None:
         """Copter refuses a MAVLink disarm in flight unless forced."""
         if not state.on_ground:
@@ -211,6 +215,10 @@ class Px4(Autopilot):
         if self.mode.kind == "offboard" and not self.stream_ok(state.t):
             return _TEMP, "Arming denied: no offboard signal"
         return None
+
+    def arm_denied(self) -> Refusal:
+        """The safety button health check, as Commander reports a failed arming check."""
+        return _TEMP, "Preflight Fail: Press safety button first"
 
     def disarm_refusal(self, state: State) -> Refusal | None:
         """No disarm in the air unless forced."""

@@ -2,7 +2,9 @@
 
 Loss and latency are network faults, so they act per packet on the wall clock: ``--latency MS``
 delays every packet by MS milliseconds of wall time in each direction (order kept), ``--loss P``
-drops each packet with probability P in each direction. The clock is passed in.
+drops each packet with probability P in each direction. The clock is passed in. While ``cut`` is
+set (the ``--link-cut`` test hook, timed by the runner on vehicle time) every packet is dropped
+both ways: those sent or received meanwhile, and those still in flight (delayed) when it is due.
 """
 from __future__ import annotations
 
@@ -61,13 +63,14 @@ class Link:
         self._rng = random.Random(None if seed is None else seed + 7919)
         self._outbox: deque[tuple[float, bytes]] = deque()
         self._inbox: deque[tuple[float, Any]] = deque()
+        self.cut = False
 
     def send(self, msg: Any, now: float) -> None:
         """Queue ``msg`` for sending; it leaves after the latency unless it is lost."""
         mav = self._conn.mav
         data = msg.pack(mav)
         mav.seq = (mav.seq + 1) % 256   # as MAVLink.send does, so lost packets leave seq gaps
-        if self._lost():
+        if self._lost() or self.cut:
             return
         if self.faults.latency_s <= 0:
             self._conn.write(data)
@@ -83,17 +86,21 @@ class Link:
                 msg = None
             if msg is None:
                 break
-            if msg.get_type() != "BAD_DATA" and not self._lost():
+            if msg.get_type() != "BAD_DATA" and not self._lost() and not self.cut:
                 self._inbox.append((now + self.faults.latency_s, msg))
         ready = []
         while self._inbox and self._inbox[0][0] <= now:
-            ready.append(self._inbox.popleft()[1])
+            msg = self._inbox.popleft()[1]
+            if not self.cut:
+                ready.append(msg)
         return ready
 
     def flush(self, now: float) -> None:
         """Write the queued packets that are due."""
         while self._outbox and self._outbox[0][0] <= now:
-            self._conn.write(self._outbox.popleft()[1])
+            data = self._outbox.popleft()[1]
+            if not self.cut:
+                self._conn.write(data)
 
     def next_due(self) -> float | None:
         """Wall time of the next queued packet in either direction, if any."""

@@ -4,7 +4,9 @@ Vehicle time runs ``speedup`` times faster than the wall clock and advances in f
 (``PHYSICS_HZ``, vehicle time). Each step: the autopilot ticks (timeouts, failsafes, due telemetry),
 the vehicle moves, the camera may measure, and a truth row is written. Received messages are handled
 between steps, against the latest state. Rates and timeouts of the vehicle are in vehicle time;
-link latency is in wall time (``link.py``).
+link latency is in wall time (``link.py``). Test faults (``faults.py``) are timed on vehicle time
+since takeoff and applied here: the link cut around every receive and send, the fix blackout
+between the camera and the link, the pilot's mode switch before the autopilot's tick.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from typing import Any
 
 from . import fixes as fx
 from .autopilot import Autopilot
+from .faults import FaultClock, Faults
 from .flavor import FLAVORS
 from .link import Link, LinkFaults
 from .truth import TruthWriter, row
@@ -43,6 +46,7 @@ class Config:
     speedup: float = 1.0
     fix: fx.FixConfig = field(default_factory=fx.FixConfig)
     faults: LinkFaults = field(default_factory=LinkFaults)
+    hooks: Faults = field(default_factory=Faults)
     truth: Path | None = None
     seed: int | None = None
     sysid: int = 1
@@ -67,7 +71,8 @@ class Mock:
         start = config.start if config.start is not None else centroid(world.cells[0])
         self.autopilot: Autopilot = FLAVORS[config.flavor](
             world, home=start, sysid=config.sysid, compid=config.compid,
-            ready_after_s=config.ready_after_s)
+            ready_after_s=config.ready_after_s, deny_arm=config.hooks.deny_arm)
+        self.fault_clock = FaultClock(config.hooks)
         self.limits = limits_for(world)
         self.camera = fx.Camera(world, config.fix, seed=config.seed)
         self.state = State(east=start[0], north=start[1], yaw_rad=math.radians(config.yaw_deg))
@@ -96,6 +101,7 @@ class Mock:
         self.link.close()
 
     def _turn(self, now: float, vehicle_t: float) -> None:
+        self.link.cut = self.fault_clock.link_cut(self.state.t)
         for msg in self.link.receive(now):
             self._send_all(self.autopilot.handle(msg, self.state), now)
         steps = 0
@@ -105,13 +111,24 @@ class Mock:
         self.link.flush(now)
 
     def _physics_step(self, now: float) -> None:
+        self.link.cut = self.fault_clock.link_cut(self.state.t)
+        self._send_all(self._pilot(), now)
         target, out = self.autopilot.tick(self.state)
         self._send_all(out, now)
         self.state = step(self.state, target, self.limits, self.dt)
-        self._send_all([fx.landing_target(f) for f in self.camera.update(self.state)], now)
+        self.fault_clock.update(self.state.t,
+                                airborne=self.autopilot.armed and not self.state.on_ground)
+        fixes = self.camera.update(self.state)   # measured even in a blackout: same noise draws
+        if not self.fault_clock.blackout(self.state.t):
+            self._send_all([fx.landing_target(f) for f in fixes], now)
         if self.truth is not None:
             self.truth.write(row(self.state, armed=self.autopilot.armed,
                                  mode=self.autopilot.mode.name, cell=self._locate()))
+
+    def _pilot(self) -> list[Any]:
+        name = self.fault_clock.pilot_switch(self.state.t)
+        mode = self.autopilot.find_mode(name) if name is not None else None
+        return [] if mode is None else self.autopilot.pilot_switch(mode, self.state)
 
     def _locate(self) -> int | None:
         point = (self.state.east, self.state.north)

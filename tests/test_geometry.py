@@ -275,9 +275,6 @@ def test_landmarks_corners_and_export(data):
 NO_SHRINK = settings(SETTINGS, phases=[Phase.explicit, Phase.generate])
 
 
-@pytest.mark.xfail(strict=True, reason="the boundary-layer decomposition merges layer quads with "
-                   "relaxed=True, leaving straight vertices that neighbouring cells also use (the "
-                   "case geometry._merge's docstring says breaks exits)")
 @NO_SHRINK
 @given(data=rooms())
 @example(data={"lpmav": 1, "name": "room",
@@ -377,9 +374,6 @@ _CHAMFERED = {"lpmav": 1, "name": "room",
               "objective": {"goal": [0.65, 0.5]}, "vehicle": {"order": 1, "max_speed": 1.0}}
 
 
-@pytest.mark.xfail(strict=True, reason="conforming_triangles: 'could not triangulate the free "
-                   "space' for these valid rooms (~4% of random rooms; a 10 m room with a 2 m "
-                   "pillar fails for every max_cell_size <= 4), and the error names no file")
 @pytest.mark.parametrize("data", [_PILLAR_3M, _CHAMFERED], ids=["pillar-3m", "chamfered"])
 def test_valid_room_is_planned(data, tmp_path, capsys):
     from lpmav import cli

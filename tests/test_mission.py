@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 from conftest import MISSIONS
 
-from lpmav import cli
+from lpmav import cli, gains
 from lpmav import mission as mission_mod
 from lpmav.errors import MissionError
 
@@ -275,9 +275,12 @@ def test_door_goal_on_a_wall_is_allowed_without_clearance(missions):
 # --- infeasible plans -------------------------------------------------------------------------
 
 def test_infeasible_plan_exits_3_and_writes_no_table(tmp_path, capsys, missions):
-    """A 24 m cell at c_v 0.1, max_speed 1: every infeasible cell named, with a remedy."""
+    """An explicit 24 m cell at c_v 0.1, max_speed 1: every infeasible cell named, with a remedy."""
     data = missions.get("corridor")
     del data["map"]["max_cell_size"]
+    # explicit cells are the user's: the planner never refines them
+    data["map"]["cells"] = [[[0, 0], [23, 0], [23, 1], [23, 2], [0, 2]],
+                            [[23, 0], [24, 0], [24, 2], [23, 2], [23, 1]]]
     path = tmp_path / "corridor.yaml"
     path.write_text(_yaml(data), encoding="utf-8")
     status = cli.main(["plan", str(path)])
@@ -290,6 +293,19 @@ def test_infeasible_plan_exits_3_and_writes_no_table(tmp_path, capsys, missions)
     assert "Traceback" not in "\n".join(err)
     assert not (tmp_path / "corridor.gains.json").exists()
     assert list(tmp_path.iterdir()) == [path]
+
+
+def test_auto_cells_too_large_are_refined_with_a_warning(tmp_path, capsys, missions):
+    """Auto cells too long for c_v 0.1 at 1 m/s: re-planned smaller, and the user is told."""
+    data = missions.get("corridor")
+    del data["map"]["max_cell_size"]
+    path = tmp_path / "corridor.yaml"
+    path.write_text(_yaml(data), encoding="utf-8")
+    assert cli.main(["plan", str(path), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "re-planned with map.max_cell_size" in err
+    table = gains.load(tmp_path / "corridor.gains.json")
+    assert max(c.depth_m or 0 for c in table.cells) <= 10.0  # max_speed / c_v[0]
 
 
 def test_infeasible_plan_keeps_an_existing_table(tmp_path, capsys, missions):

@@ -476,3 +476,73 @@ def test_world_needs_explicit_cells(missions: Any, tmp_path: Path) -> None:
     assert done.returncode == 2
     assert done.stderr.startswith("error: pillar.yaml: ")
     assert "--export-cells" in done.stderr and len(done.stderr.splitlines()) == 1
+
+
+# --- test faults (faults.py) ------------------------------------------------------------------
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("flavor, refused, why", [
+    ("ardupilot", MAV.MAV_RESULT_FAILED, "PreArm: Hardware safety switch"),
+    ("px4", MAV.MAV_RESULT_TEMPORARILY_REJECTED, "Preflight Fail: Press safety button first")],
+    ids=("ardupilot", "px4"))
+def test_deny_arm_fails_like_a_pre_arm_check(sitl: Any, ring: Path, flavor: str, refused: int,
+                                              why: str) -> None:
+    """--deny-arm: every arming request, forced too, gets the flavor's result and reason."""
+    run = sitl(ring, "--flavor", flavor, *FAST, "--ready-after", "0", "--deny-arm", truth=False)
+    run.wait("HEARTBEAT", timeout=10)
+    for force in (0, 21196):
+        assert run.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1, force).result == refused
+        run.wait("STATUSTEXT", lambda m: m.text == why, timeout=2)
+    assert not run.wait("HEARTBEAT", timeout=3).base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@pytest.mark.e2e
+def test_scheduled_faults_act_after_takeoff(sitl: Any, ring: Path) -> None:
+    """--fix-blackout, --link-cut and --pilot-mode, in vehicle seconds since takeoff: no fixes in
+    the blackout; nothing either way in the cut; the pilot's switch shows as STATUSTEXT and
+    heartbeat, with no COMMAND_ACK."""
+    run = sitl(ring, *FAST, "--ready-after", "0", "--fix-blackout", "1,1", "--link-cut", "3,1",
+               "--pilot-mode", "5,LOITER")
+    run.wait("HEARTBEAT", timeout=10)
+    assert retry_until_accepted(run, MAV.MAV_CMD_DO_SET_MODE, 1, 4, timeout=5).result == 0
+    assert run.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert run.command(MAV.MAV_CMD_NAV_TAKEOFF, *[0] * 6, 1.2).result == 0
+    run.wait("LOCAL_POSITION_NED", lambda m: m.z <= -1.0, timeout=3)
+    acks = sum(m.get_type() == "COMMAND_ACK" for m in run.log)
+    t_up_seen = min(m.time_boot_ms / 1e3 for m in run.log
+                    if m.get_type() == "LOCAL_POSITION_NED" and m.z < 0)
+    stream = Stream(run)
+    stream.set(VEL_ONLY, vx=0.3)                     # north, until the link goes quiet
+    last, turned, t_seen = time.monotonic(), False, 0.0
+    end = time.monotonic() + 4.0
+    while time.monotonic() < end and run.conn.flightmode != "LOITER":
+        stream()
+        if (msg := run.conn.recv_match(blocking=True, timeout=0.005)) is not None:
+            run.log.append(msg)
+            last = time.monotonic()
+            if msg.get_type() == "LOCAL_POSITION_NED":
+                t_seen = msg.time_boot_ms / 1e3
+        elif not turned and time.monotonic() - last > 0.06 and t_seen - t_up_seen > 2.5:
+            stream.set(VEL_ONLY, vy=0.3)              # east: sent into the cut
+            turned = True
+    if run.conn.flightmode != "LOITER":
+        run.wait("HEARTBEAT", lambda m: m.custom_mode == 5, timeout=3)
+    assert "Mode LOITER" in texts(run)
+    assert run.stop() == 0
+    assert turned, "the link never went quiet"
+    rows = run.truth_rows()
+    t_up = next(f(r, "t") for r in rows if r["armed"] == "1" and (f(r, "up") > 0 or
+                                                                  f(r, "v_up") > 0))
+    # times since takeoff, read from the truth to within a step or two of the mock's own
+    fixes = [m.time_usec / 1e6 - t_up for m in run.log if m.get_type() == "LANDING_TARGET"]
+    assert any(t < 1.0 for t in fixes) and any(t >= 2.0 for t in fixes)
+    assert not [t for t in fixes if 1.02 <= t < 1.98]
+    stamped = [m.time_boot_ms / 1e3 - t_up for m in run.log if m.get_type() == "ATTITUDE"]
+    assert any(t < 3.0 for t in stamped) and any(t >= 4.0 for t in stamped)
+    assert not [t for t in stamped if 3.02 <= t < 3.98]
+    # the east setpoint, sent in the cut, was lost: the vehicle turns east only with a later one
+    assert all(abs(f(r, "v_east")) < 1e-3 for r in rows if t_up + 3.0 <= f(r, "t") < t_up + 3.98)
+    assert max(f(r, "v_east") for r in rows) > 0.2
+    assert f(rows[-1], "t") > t_up + 5.5
+    assert {r["mode"] for r in rows if f(r, "t") >= t_up + 5.02} == {"LOITER"}   # +1 step
+    assert sum(m.get_type() == "COMMAND_ACK" for m in run.log) == acks

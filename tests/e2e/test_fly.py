@@ -1,0 +1,544 @@
+"""End to end: ``lpmav fly`` against the mock autopilot, judged from the mock's ``--truth``.
+
+Each test starts ``python -m lpmav fly GAINS`` (listening on a free loopback UDP port) and
+``python -m sitl_mock WORLD`` (sending to it) as subprocesses, waits for lpmav to exit (bounded),
+lets the vehicle settle, stops the mock and judges the flight from the truth file, not from what
+lpmav believes: every airborne point inside the world's free space (the union of its cells, to
+1e-6 m; walls are judged, not the clearance band, which a velocity-tracking lag may enter), and
+where and how the flight ended. lpmav's output is used only for what it must report.
+
+Clocks: lpmav measures its timeouts on the wall clock (fix age 0.3 s, heartbeat 3 s, lost fixes
+``--lost-timeout``), while the mock's vehicle runs ``--speedup`` K times faster. The scenarios
+whose point is one of lpmav's timeouts (the 2 s fix blackout, the 5 s link cut) are sized in wall
+seconds and given to the mock as K times as many vehicle seconds, at K = 2; the others fly at 4.
+The fault starts are vehicle seconds since takeoff (``sitl_mock/faults.py``).
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import queue
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import shapely
+
+from lpmav import cli
+from lpmav.mission import Goal, Mission, PatrolCells, load
+
+REPO = Path(__file__).resolve().parents[2]
+MISSIONS = REPO / "missions"
+FAST, SLOW = 4.0, 2.0
+#: building entrances (mission.md, building.yaml); "near": cell 3, two cells before the goal cell
+ENTRANCES = ((1.5, 1.5), (1.5, 14.5), (12.0, 1.5))
+NEAR = (14.0, 2.5)
+#: the mock ends itself after this many wall seconds, whatever happens to the test
+MOCK_WALL_S = 150
+#: goal judged from the truth: within this distance (m) of the world's goal vertex, this slow (m/s)
+GOAL_M, STILL_M_S = 0.3, 0.05
+
+
+# --- the truth ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Truth:
+    """The mock's true trajectory, one entry per 10 ms physics step (vehicle time)."""
+
+    t: np.ndarray
+    east: np.ndarray
+    north: np.ndarray
+    up: np.ndarray
+    v_up: np.ndarray
+    speed: np.ndarray          # horizontal, m/s
+    armed: np.ndarray
+    mode: tuple[str, ...]
+    cell: np.ndarray
+
+    @property
+    def takeoff_t(self) -> float:
+        """Vehicle time of the first armed step off the floor (as the mock's fault clock)."""
+        air = np.flatnonzero(self.armed & ((self.up > 1e-3) | (self.v_up > 0)))
+        assert air.size, "the vehicle never took off"
+        return float(self.t[air[0]])
+
+    def between(self, t0: float, t1: float) -> np.ndarray:
+        """Mask of the steps in [t0, t1)."""
+        return (self.t >= t0) & (self.t < t1)
+
+    def modes_from(self, t0: float) -> set[str]:
+        """Every mode the truth shows from vehicle time ``t0`` on."""
+        return {m for m, t in zip(self.mode, self.t) if t >= t0}
+
+
+def load_truth(path: Path) -> Truth:
+    """Read a ``--truth`` CSV (complete lines only)."""
+    with path.open(encoding="utf-8", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("cell") not in (None, "")]
+    assert rows, f"{path}: no truth rows"
+
+    def col(key: str) -> np.ndarray:
+        return np.array([float(r[key]) for r in rows])
+
+    return Truth(t=col("t"), east=col("east"), north=col("north"), up=col("up"), v_up=col("v_up"),
+                 speed=np.hypot(col("v_east"), col("v_north")),
+                 armed=col("armed").astype(bool), mode=tuple(r["mode"] for r in rows),
+                 cell=col("cell").astype(int))
+
+
+def free_space(world: Mission) -> Any:
+    """The union of the world's cells (its free space), as one shapely geometry."""
+    assert world.cells is not None
+    return shapely.union_all([shapely.Polygon(c) for c in world.cells])
+
+
+def min_clearance(truth: Truth, world: Mission) -> float:
+    """Assert every airborne truth point lies in the free space; return the least distance (m)
+    from an airborne point to a wall or obstacle."""
+    air = truth.up > 1e-3
+    points = shapely.points(truth.east[air], truth.north[air])
+    free = free_space(world)
+    inside = shapely.covers(free.buffer(1e-6), points)
+    if not inside.all():
+        k = int(np.flatnonzero(~inside)[0])
+        where = (truth.t[air][k], truth.east[air][k], truth.north[air][k])
+        raise AssertionError(f"{int((~inside).sum())} airborne points outside the free space, "
+                             "first at t=%.2f s (%.3f, %.3f)" % where)
+    return float(shapely.distance(free.boundary, points).min())
+
+
+def goal_distance(truth: Truth, world: Mission) -> float:
+    """Distance (m) from the last truth position to the world's goal vertex."""
+    assert isinstance(world.objective, Goal)
+    gx, gy = world.objective.point
+    return math.hypot(truth.east[-1] - gx, truth.north[-1] - gy)
+
+
+def still_after(truth: Truth, t0: float) -> float:
+    """Vehicle seconds from ``t0`` to the first step at which the vehicle is still."""
+    k = int(np.searchsorted(truth.t, t0))
+    still = np.flatnonzero(truth.speed[k:] < STILL_M_S)
+    return float(truth.t[k + still[0]] - t0) if still.size else math.inf
+
+
+def laps(cells: Sequence[int], cycle: Sequence[int]) -> int:
+    """Complete laps of ``cycle`` in a sequence of cells (backward steps undo forward ones).
+
+    >>> laps([0, 0, 1, 2, 1, 2, 0, 1], [0, 1, 2])
+    1
+    """
+    succ = {c: cycle[(k + 1) % len(cycle)] for k, c in enumerate(cycle)}
+    steps, last = 0, None
+    for c in cells:
+        if last is not None and c != last:
+            steps += 1 if succ.get(last) == c else -1 if succ.get(c) == last else 0
+        last = c
+    return max(steps, 0) // len(cycle)
+
+
+# --- running a flight ---------------------------------------------------------------------------
+
+@dataclass
+class Flight:
+    """One flight: lpmav's exit status and output, the truth, the mock's world."""
+
+    status: int
+    lines: list[str]
+    truth: Truth
+    world: Mission
+    wall_s: float
+    log: Path | None = None
+
+    @property
+    def out(self) -> str:
+        return "\n".join(self.lines)
+
+    def summary(self) -> str:
+        """One line for the test output (seen with -rP): what was measured."""
+        if not (self.truth.up > 1e-3).any():
+            return f"exit {self.status} after {self.wall_s:.1f} s wall, never took off"
+        tk = self.truth.takeoff_t
+        return (f"exit {self.status} after {self.wall_s:.1f} s wall; vehicle {self.truth.t[-1]:.1f}"
+                f" s ({self.truth.t[-1] - tk:.1f} s since takeoff at {tk:.1f} s); min clearance "
+                f"{min_clearance(self.truth, self.world):.3f} m; ends {self.truth.mode[-1]} at "
+                f"({self.truth.east[-1]:.2f}, {self.truth.north[-1]:.2f}) "
+                f"{self.truth.speed[-1]:.3f} m/s; last line: {(self.lines or [''])[-1]}")
+
+
+@dataclass
+class Running:
+    """lpmav and the mock while they fly; ``finish`` ends both and returns the Flight."""
+
+    fly: subprocess.Popen[str]
+    mock: subprocess.Popen[bytes]
+    world: Path
+    truth: Path
+    mock_err: Path
+    log: Path | None
+    started: float = field(default_factory=time.monotonic)
+    lines: list[str] = field(default_factory=list)
+    _queue: queue.Queue[str | None] = field(default_factory=queue.Queue)
+    _reader: threading.Thread | None = None
+
+    def __post_init__(self) -> None:
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.fly.stdout is not None
+        for line in self.fly.stdout:
+            self._queue.put(line.rstrip("\n"))
+        self._queue.put(None)
+
+    def _take(self, timeout: float) -> str | None:
+        line = self._queue.get(timeout=timeout)
+        if line is not None:
+            self.lines.append(line)
+        return line
+
+    def wait_line(self, pattern: str, *, timeout: float) -> str:
+        """The first (new) output line matching ``pattern`` within ``timeout`` wall seconds."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self._take(left)
+            except queue.Empty:
+                break
+            if line is None:
+                break
+            if re.search(pattern, line):
+                return line
+        raise AssertionError(f"lpmav printed no line matching {pattern!r} within {timeout} s:\n"
+                             + "\n".join(self.lines))
+
+    def finish(self, *, timeout: float, settle_s: float = 0.5) -> Flight:
+        """Wait for lpmav to exit, let the vehicle settle ``settle_s`` wall s, stop the mock."""
+        try:
+            status = self.fly.wait(timeout=max(0.0, self.started + timeout - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            stop(self.fly)
+            raise AssertionError(f"lpmav still flying after {timeout} s:\n" + "\n".join(
+                self._drain())) from None
+        wall = time.monotonic() - self.started
+        self._drain()
+        time.sleep(settle_s)
+        assert self.mock.poll() is None, f"the mock exited early ({self.mock.returncode}): " \
+            + self.mock_err.read_text(encoding="utf-8", errors="replace")
+        assert stop(self.mock) == 0
+        return Flight(status, self.lines, load_truth(self.truth), load(self.world), wall,
+                      self.log)
+
+    def close(self) -> None:
+        """Stop both processes, then let the reader see the end of lpmav's output."""
+        stop(self.fly)
+        stop(self.mock)
+        if self._reader is not None:
+            self._reader.join(timeout=5)
+        if self.fly.stdout is not None:
+            self.fly.stdout.close()
+
+    def _drain(self) -> list[str]:
+        while True:
+            try:
+                if self._take(timeout=2.0) is None:
+                    return self.lines
+            except queue.Empty:
+                return self.lines
+
+
+def stop(proc: subprocess.Popen[Any]) -> int:
+    """SIGTERM, then SIGKILL after 5 s; the exit status."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    return int(proc.returncode)
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 nobody is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Launcher:
+    """Starts flights in ``directory``: lpmav first (it binds the port), then the mock."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self.runs: list[Running] = []
+
+    def __call__(self, world: Path, gains: Path, *, flavor: str = "ardupilot",
+                 at: tuple[float, float] = NEAR, speedup: float = FAST, mock: Sequence[str] = (),
+                 fly: Sequence[str] = (), log: bool = False, seed: int = 1) -> Running:
+        """Start one flight of ``gains`` in the mock's ``world`` from ``at``."""
+        n, port = len(self.runs), free_udp_port()
+        truth, log_path = self.directory / f"truth{n}.csv", self.directory / f"flight{n}.mcap"
+        mock_err = self.directory / f"mock{n}.err"
+        logging = ["--log", str(log_path)] if log else ["--no-log"]
+        fly_proc = subprocess.Popen(
+            [sys.executable, "-m", "lpmav", "fly", str(gains), "--link", f"udp:127.0.0.1:{port}",
+             "--connect-timeout", "20", *logging, *fly], cwd=self.directory, text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT)
+        with mock_err.open("wb") as err:
+            mock_proc = subprocess.Popen(
+                [sys.executable, "-m", "sitl_mock", str(world), "--link",
+                 f"udpout:127.0.0.1:{port}", "--flavor", flavor, "--start", f"{at[0]:g},{at[1]:g}",
+                 "--speedup", f"{speedup:g}", "--seed", str(seed), "--truth", str(truth),
+                 "--ready-after", "1", "--duration", str(MOCK_WALL_S), *mock], cwd=REPO,
+                stdout=subprocess.DEVNULL, stderr=err)
+        run = Running(fly_proc, mock_proc, world, truth, mock_err, log_path if log else None)
+        self.runs.append(run)
+        return run
+
+    def close(self) -> None:
+        """Stop every process started (the finalizer)."""
+        for run in self.runs:
+            run.close()
+
+
+@pytest.fixture
+def launch(tmp_path: Path) -> Iterator[Launcher]:
+    """``launch(world, gains, *, flavor, at, speedup, mock=(), fly=(), log=False)`` -> Running;
+    every process is stopped afterwards."""
+    launcher = Launcher(tmp_path)
+    try:
+        yield launcher
+    finally:
+        launcher.close()
+
+
+@pytest.fixture(scope="session")
+def tables(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The shipped building and patrol missions, planned once: name -> gains file."""
+    out = tmp_path_factory.mktemp("gains")
+    paths = {}
+    for name in ("building", "patrol"):
+        paths[name] = out / f"{name}.gains.json"
+        assert cli.main(["plan", str(MISSIONS / f"{name}.yaml"), "-o", str(paths[name]),
+                         "-q"]) == 0
+    return paths
+
+
+def assert_goal_reached(flight: Flight, *, landed: bool = False) -> None:
+    """Exit 0 on "goal reached", and the truth agrees: no wall touched, at the goal, still, and
+    holding in the air (or, ``landed``, on the floor)."""
+    assert flight.status == 0, flight.out
+    assert "done: goal reached" in flight.out
+    min_clearance(flight.truth, flight.world)
+    assert goal_distance(flight.truth, flight.world) < GOAL_M, flight.summary()
+    assert flight.truth.speed[-1] < STILL_M_S, flight.summary()
+    if landed:
+        assert flight.lines[-1].startswith("done: goal reached; landed")
+        assert flight.truth.up[-1] == 0.0 and flight.truth.mode[-1] == "LAND"
+    else:
+        assert flight.truth.up[-1] > 1.0, "still airborne, holding"
+    print(flight.summary())
+
+
+# --- nominal flights ----------------------------------------------------------------------------
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("at", ENTRANCES, ids=("south-west", "north-west", "south"))
+def test_building_from_each_entrance(launch: Launcher, tables: dict[str, Path],
+                                     at: tuple[float, float]) -> None:
+    """ArduPilot flies the building from each of its three entrances to the exit point."""
+    flight = launch(MISSIONS / "building.yaml", tables["building"], at=at).finish(timeout=60)
+    assert_goal_reached(flight)
+    assert flight.truth.mode[-1] == "LOITER"
+
+
+@pytest.fixture(scope="module")
+def px4_flight(tables: dict[str, Path], tmp_path_factory: pytest.TempPathFactory
+               ) -> Iterator[Flight]:
+    """The building flown by PX4 from the north-west entrance, with a flight log."""
+    launcher = Launcher(tmp_path_factory.mktemp("px4"))
+    try:
+        yield launcher(MISSIONS / "building.yaml", tables["building"], flavor="px4",
+                       at=ENTRANCES[1], log=True).finish(timeout=60)
+    finally:
+        launcher.close()
+
+
+@pytest.mark.e2e
+def test_building_px4(px4_flight: Flight) -> None:
+    """PX4 (OFFBOARD) flies the building to the exit point and holds there in Hold."""
+    assert_goal_reached(px4_flight)
+    assert px4_flight.truth.mode[-1] == "LOITER"   # the mock's name of PX4 Hold
+
+
+@pytest.mark.e2e
+def test_flight_log_replays_identically(px4_flight: Flight,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """``lpmav replay LOG --check``: the logged commands are what the controller computes."""
+    assert px4_flight.log is not None and px4_flight.log.stat().st_size > 0
+    assert cli.main(["replay", str(px4_flight.log), "--check"]) == 0
+    print(capsys.readouterr().out)
+
+
+@pytest.mark.e2e
+def test_deformed_world_with_the_original_gains(launch: Launcher, tables: dict[str, Path]) -> None:
+    """The mock flies in the building with its office block rotated 10 degrees; lpmav flies the
+    gains of the original building."""
+    flight = launch(MISSIONS / "building.obstacle-rotated.yaml", tables["building"],
+                    at=ENTRANCES[2]).finish(timeout=60)
+    assert_goal_reached(flight)
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
+def test_patrol_lap(launch: Launcher, tables: dict[str, Path], flavor: str) -> None:
+    """Order 2 (acceleration setpoints): the patrol completes a lap of its cycle round the
+    central obstacle."""
+    world = MISSIONS / "patrol.yaml"
+    flight = launch(world, tables["patrol"], flavor=flavor, at=(2.0, 2.0),
+                    fly=("--laps", "1")).finish(timeout=60)
+    assert flight.status == 0, flight.out
+    assert "done: completed 1 lap(s)" in flight.out
+    min_clearance(flight.truth, flight.world)
+    objective = flight.world.objective
+    assert isinstance(objective, PatrolCells)
+    air = flight.truth.up > 1e-3
+    assert laps(flight.truth.cell[air].tolist(), objective.cells) >= 1
+    assert flight.truth.mode[-1] == "LOITER" and flight.truth.speed[-1] < 0.1
+    print(flight.summary())
+
+
+# --- faults ----------------------------------------------------------------------------------
+
+@pytest.mark.e2e
+def test_packet_loss(launch: Launcher, tables: dict[str, Path]) -> None:
+    """20 % of the packets lost each way (commands and acks too): the goal is still reached
+    safely, and the vehicle lands there (--on-goal land)."""
+    flight = launch(MISSIONS / "building.yaml", tables["building"], mock=("--loss", "0.2"),
+                    fly=("--on-goal", "land")).finish(timeout=90)
+    assert_goal_reached(flight, landed=True)
+
+
+@pytest.mark.e2e
+def test_latency(launch: Launcher, tables: dict[str, Path]) -> None:
+    """100 ms of latency each way (wall clock, so 0.4 s of vehicle time at --speedup 4): the
+    goal is still reached safely."""
+    flight = launch(MISSIONS / "building.yaml", tables["building"],
+                    mock=("--latency", "100")).finish(timeout=90)
+    assert_goal_reached(flight)
+
+
+@pytest.mark.e2e
+def test_fix_blackout_hovers_then_resumes(launch: Launcher, tables: dict[str, Path]) -> None:
+    """A 2 s blackout of the camera: lpmav hovers on stale fixes, the vehicle holds still, then
+    lpmav resumes and reaches the goal."""
+    t0, wall_s = 2.0, 2.0
+    run = launch(MISSIONS / "building.yaml", tables["building"], speedup=SLOW,
+                 mock=("--fix-blackout", f"{t0:g},{wall_s * SLOW:g}"),
+                 fly=("--lost-timeout", "4"))
+    flight = run.finish(timeout=60)
+    assert_goal_reached(flight)
+    hover = re.search(r"fixes (stale|lost): hovering", flight.out)
+    resume = re.search(r"fixes back after ([0-9.]+) s: resuming", flight.out)
+    assert hover and resume and hover.start() < resume.start(), flight.out
+    assert 1.0 < float(resume.group(1)) < wall_s + 0.5
+    truth = flight.truth
+    start = truth.takeoff_t + t0
+    end = start + wall_s * SLOW
+    # lpmav notices after its 0.3 s fix timeout (0.6 s of vehicle time), the vehicle then brakes
+    held = truth.between(start + 2.0, end)
+    assert truth.speed[truth.between(start - 1.0, start)].max() > 0.3, "moving before"
+    assert truth.speed[held].max() < STILL_M_S, "holds still during the blackout"
+    assert truth.speed[truth.between(end, end + 4.0)].max() > 0.2, "resumes after it"
+    print(f"blackout: still (< {STILL_M_S} m/s) {still_after(truth, start):.2f} s (vehicle) "
+          f"after it began; max speed in its last {wall_s * SLOW - 2.0:g} s "
+          f"{truth.speed[held].max():.4f} m/s; lpmav resumed after {resume.group(1)} s")
+
+
+@pytest.mark.e2e
+def test_link_cut_stops_the_vehicle_and_aborts(launch: Launcher, tables: dict[str, Path]) -> None:
+    """A 5 s link cut: ArduPilot stops by GUID_TIMEOUT (3 s after the last setpoint), lpmav
+    aborts on the lost heartbeat and, once the link is back, leaves the vehicle in LOITER."""
+    t0, wall_s = 2.0, 5.0
+    run = launch(MISSIONS / "building.yaml", tables["building"], speedup=SLOW,
+                 mock=("--link-cut", f"{t0:g},{wall_s * SLOW:g}"))
+    flight = run.finish(timeout=60)
+    assert flight.status == 1, flight.out
+    assert re.search(r"heartbeat lost for [0-9.]+ s: abort", flight.out), flight.out
+    assert flight.lines[-1].startswith("aborted: heartbeat lost")
+    print(flight.summary())
+    truth = flight.truth
+    cut = truth.takeoff_t + t0
+    min_clearance(truth, flight.world)
+    assert truth.speed[truth.between(cut + 2.5, cut + 2.9)].min() > 0.3, "flies its last setpoint"
+    assert truth.speed[truth.between(cut + 3.0 + 1.0, cut + wall_s * SLOW)].max() < 0.02
+    print(f"link cut: still (< {STILL_M_S} m/s) {still_after(truth, cut):.2f} s (vehicle) after "
+          "it began")
+    assert set(truth.mode[int(np.searchsorted(truth.t, cut)):]) <= {"GUIDED", "LOITER"}
+    assert truth.mode[-1] == "LOITER" and truth.armed[-1] and truth.up[-1] > 1.0
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("flavor, mode", [("ardupilot", "LOITER"), ("px4", "POSCTL")])
+def test_pilot_takes_over(launch: Launcher, tables: dict[str, Path], flavor: str,
+                          mode: str) -> None:
+    """The pilot flips the mode switch mid-flight: lpmav stops sending, says so, exits 1, and the
+    vehicle stays in the pilot's mode."""
+    t0 = 3.0 if flavor == "ardupilot" else 5.0   # PX4 climbs on the setpoint stream: slower
+    flight = launch(MISSIONS / "building.yaml", tables["building"], flavor=flavor,
+                    mock=("--pilot-mode", f"{t0:g},{mode}")).finish(timeout=60)
+    assert flight.status == 1, flight.out
+    assert f"pilot took over (mode {mode})" in flight.out
+    print(flight.summary())
+    truth = flight.truth
+    min_clearance(truth, flight.world)
+    switch = truth.takeoff_t + t0
+    assert truth.speed[truth.between(switch - 0.3, switch)].min() > 0.2, "switched mid-flight"
+    assert truth.modes_from(switch + 0.02) == {mode}
+    assert truth.speed[-1] < STILL_M_S and truth.armed[-1] and truth.up[-1] > 1.0
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("flavor, why", [("ardupilot", "PreArm: Hardware safety switch"),
+                                         ("px4", "Preflight Fail: Press safety button first")],
+                         ids=("ardupilot", "px4"))
+def test_arming_denied(launch: Launcher, tables: dict[str, Path], flavor: str, why: str) -> None:
+    """The autopilot refuses to arm: lpmav gives up after --arm-timeout with the reason, exit 1."""
+    flight = launch(MISSIONS / "building.yaml", tables["building"], flavor=flavor,
+                    mock=("--deny-arm",), fly=("--arm-timeout", "2")).finish(timeout=30,
+                                                                           settle_s=0.1)
+    assert flight.status == 1, flight.out
+    assert flight.lines[-1].startswith("aborted: arming refused") and why in flight.lines[-1]
+    assert not flight.truth.armed.any() and not flight.truth.up.any()
+    print(flight.summary())
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
+def test_sigterm_hovers_and_holds(launch: Launcher, tables: dict[str, Path], flavor: str) -> None:
+    """SIGTERM mid-flight ends like Ctrl-C: hover, switch to the holding mode, exit 0."""
+    run = launch(MISSIONS / "building.yaml", tables["building"], flavor=flavor)
+    run.wait_line(r"^airborne:", timeout=30)
+    time.sleep(1.0)
+    run.fly.send_signal(signal.SIGTERM)
+    flight = run.finish(timeout=60)
+    assert flight.status == 0, flight.out
+    assert "stopped by operator" in flight.lines[-1]
+    print(flight.summary())
+    truth = flight.truth
+    min_clearance(truth, flight.world)
+    assert goal_distance(truth, flight.world) > 1.0, "stopped on the way"
+    assert truth.mode[-1] == "LOITER" and truth.speed[-1] < STILL_M_S
+    assert truth.armed[-1] and truth.up[-1] > 1.0
