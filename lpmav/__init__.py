@@ -1,2 +1,22 @@
-"""lpmav: output-feedback drone navigation from per-cell robust LPs."""
+"""lpmav: output-feedback drone navigation from per-cell robust LPs, flown over MAVLink.
+
+The Python API of interfaces.md::
+
+    import lpmav
+    table = lpmav.load_gains("office.gains.json")   # -> lpmav.GainTable; raises lpmav.GainsError
+    ctl = lpmav.Controller(table, period_s=0.05)
+    cmd = ctl.step({landmark_id: (d_east, d_north)}, velocity=None)   # -> lpmav.Command
+
+Importing lpmav loads only the onboard path (no scipy, shapely or matplotlib).
+"""
 __version__ = "0.1.0"
+
+from .control import Command, Controller  # noqa: E402
+from .errors import (CellInfeasible, GainsError, LinkError, LogError, LpmavError,  # noqa: E402
+                     MissionError, PlanInfeasible, SolverError, UsageError)
+from .gains import CellGains, GainTable  # noqa: E402
+from .gains import load as load_gains  # noqa: E402
+
+__all__ = ["CellGains", "CellInfeasible", "Command", "Controller", "GainTable", "GainsError",
+           "LinkError", "LogError", "LpmavError", "MissionError", "PlanInfeasible",
+           "SolverError", "UsageError", "__version__", "load_gains"]

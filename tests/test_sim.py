@@ -1,0 +1,111 @@
+"""lpmav sim on the shipped missions and their deformed worlds, and the geometric judge itself."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lpmav import cli, gains, mission, sim
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+WORLDS = {
+    "building": ["walls-moved", "obstacle-enlarged", "obstacle-rotated"],
+    "patrol": ["walls-moved", "obstacle-enlarged", "obstacle-rotated"],
+}
+
+
+@pytest.fixture(scope="module")
+def tables(tmp_path_factory):
+    """Every shipped mission planned once."""
+    out = tmp_path_factory.mktemp("tables")
+    paths = {}
+    for name in ("building", "patrol", "office"):
+        path = out / f"{name}.gains.json"
+        assert cli.main(["plan", str(MISSIONS / f"{name}.yaml"), "-o", str(path), "-q"]) == 0
+        paths[name] = path
+    return paths
+
+
+@pytest.mark.parametrize("name", ["building", "patrol", "office"])
+def test_shipped_mission_succeeds_from_every_start(name, tables, capsys):
+    starts = ["--starts", "60"] if name == "office" else []
+    assert cli.main(["sim", str(tables[name]), "-q", *starts]) == 0
+    out = capsys.readouterr().out
+    assert "starts" in out and "min wall clearance" in out
+
+
+@pytest.mark.parametrize("name,world", [(n, w) for n, ws in WORLDS.items() for w in ws])
+def test_deformed_world_is_flown_with_the_original_gains(name, world, tables, capsys):
+    """The paper's claim: the same gains work when walls move or the obstacle grows or turns."""
+    path = MISSIONS / f"{name}.{world}.yaml"
+    assert cli.main(["sim", str(tables[name]), "--world", str(path), "-q"]) == 0, \
+        capsys.readouterr().out
+
+
+def test_a_world_deformed_too_far_fails(tables, capsys):
+    status = cli.main(["sim", str(tables["building"]), "--world",
+                       str(MISSIONS / "building.far.yaml"), "-q", "--t-max", "120"])
+    assert status == 1
+    out = capsys.readouterr().out
+    assert "reached the goal" in out
+
+
+def test_world_that_does_not_match_the_table_is_a_clear_error(tables, capsys):
+    status = cli.main(["sim", str(tables["building"]), "--world", str(MISSIONS / "patrol.yaml")])
+    assert status == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "patrol.yaml: map.cells" in err[0] and "export-cells" in err[0]
+
+
+def test_simulation_is_deterministic(tables):
+    table = gains.load(tables["building"])
+    world = sim.nominal_world(table)
+    options = sim.SimOptions(noise_m=0.02, seed=7, t_max_s=60)
+    a = sim.simulate(table, world, (1.5, 1.5), options)
+    b = sim.simulate(table, world, (1.5, 1.5), options)
+    assert a.outcome == b.outcome and np.array_equal(a.p, b.p)
+
+
+def test_judge_flags_a_wall_crossing_between_samples():
+    """The judge checks the chord between samples, not only the samples."""
+    world = sim.World(landmarks=(), cells=(((0.0, 0.0), (4.0, 0.0), (4.0, 4.0), (0.0, 4.0)),
+                                           ((4.0, 0.0), (8.0, 0.0), (8.0, 1.0), (4.0, 1.0))),
+                      goal=None)
+    # both samples are inside the free space, but the straight step between them cuts the
+    # corner of the wall at (4, 1)-(4, 4)
+    p = np.array([[3.9, 3.0], [4.5, 0.5]])
+    verdict, _ = sim.judge(world, p, 0.0)
+    assert verdict == "crossed a wall"
+    ok, clearance = sim.judge(world, np.array([[1.0, 1.0], [2.0, 2.0]]), 0.0)
+    assert ok is None and clearance == pytest.approx(1.0)
+
+
+def test_judge_enforces_the_clearance_band_once_clear():
+    world = sim.World(landmarks=(), cells=(((0.0, 0.0), (10.0, 0.0), (10.0, 10.0),
+                                            (0.0, 10.0)),), goal=None)
+    inside_then_out = np.array([[0.1, 5.0], [0.2, 5.0], [1.0, 5.0], [2.0, 5.0]])
+    assert sim.judge(world, inside_then_out, 0.3)[0] is None  # started in the band, left it
+    back_in = np.array([[2.0, 5.0], [1.0, 5.0], [0.25, 5.0]])
+    assert sim.judge(world, back_in, 0.3)[0] == "entered the clearance band"
+
+
+def test_default_starts_cover_every_cell_clear_of_the_band(tables):
+    table = gains.load(tables["building"])
+    world = sim.nominal_world(table)
+    starts = sim.default_starts(world, table.params.clearance)
+    covered = {sim._true_cell(world.cells, s, None, table) for s in starts}
+    assert covered == set(range(len(table.cells)))
+    free = sim.free_space(world)
+    import shapely
+    assert min(free.boundary.distance(shapely.Point(s)) for s in starts) >= 0.3
+
+
+def test_world_numbering_follows_the_export(tables, tmp_path):
+    """An exported explicit-cell world numbers its landmarks exactly as the table does."""
+    world_path = tmp_path / "office.world.yaml"
+    assert cli.main(["plan", str(MISSIONS / "office.yaml"), "-o", str(tmp_path / "o.json"),
+                     "--export-cells", str(world_path), "-q"]) == 0
+    table = gains.load(tmp_path / "o.json")
+    world = sim.deformed_world(table, mission.load(world_path))
+    assert world.landmarks == table.landmarks
