@@ -12,8 +12,15 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
+import bisect  # noqa: E402
+import math  # noqa: E402
+from typing import Any  # noqa: E402
+
+from .errors import LogError  # noqa: E402
 from .gains import FaceExit, GainTable, GoalObjective, PatrolObjective  # noqa: E402
 from .geometry import centroid  # noqa: E402
+from .replay import (ControlRecord, EventRecord, Flight, Point, StateRecord,  # noqa: E402
+                     Summary, by_run, timestamps)
 
 _WALL = "#222222"
 _CELL = "#9aa7b8"
@@ -82,3 +89,81 @@ def _size(table: GainTable) -> tuple[float, float]:
     w, h = np.ptp(pts[:, 0]), np.ptp(pts[:, 1])
     scale = 8.0 / max(w, h, 1e-9)
     return (max(4.0, w * scale + 1.5), max(3.5, h * scale + 1.0))
+
+
+def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
+    """A recorded run: floor plan with the trajectory coloured by cell and the events marked;
+    speed and distance to the goal (or to the exit face) over time."""
+    table = flight.table
+    if table is None:
+        raise LogError(flight.source, "no gain table stored in the log: cannot draw the plan")
+    fig = plt.figure(figsize=(12, 6.5))
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1))
+    ax, ax_v, ax_d = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1]), \
+        fig.add_subplot(grid[1, 1])
+    cells = flight.world_cells if flight.world_cells and \
+        len(flight.world_cells) == len(table.cells) else [c.vertices for c in table.cells]
+    draw_cells(ax, cells, table, title=f"{flight.source}: {summary.mission} ({flight.kind})")
+    goal = flight.world_goal or (table.objective.point
+                                 if isinstance(table.objective, GoalObjective) else None)
+    groups = by_run(flight)
+    colors = plt.get_cmap("tab20")
+    for run in sorted(groups):
+        controls, states, _, events = groups[run]
+        _draw_run(ax, ax_v, ax_d, controls, states, events, goal, colors, len(groups) > 1)
+    ax_v.set_ylabel("speed (m/s)")
+    ax_d.set_ylabel("distance to goal (m)" if goal is not None else "distance to exit (m)")
+    ax_d.set_xlabel("time (s)")
+    for a in (ax_v, ax_d):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as e:
+        raise LogError(str(path), e.strerror or str(e)) from None
+    finally:
+        plt.close(fig)
+
+
+def _draw_run(ax: Any, ax_v: Any, ax_d: Any, controls: Sequence[ControlRecord],
+              states: Sequence[StateRecord], events: Sequence[EventRecord],
+              goal: Point | None, colors: Any, many: bool) -> None:
+    if not states:
+        return
+    t0 = min(timestamps(controls, states, events))
+    t_ctl = [c.t_ns for c in controls]
+    cell_at = [controls[max(0, bisect.bisect_right(t_ctl, s.t_ns) - 1)].command.cell
+               if controls else None for s in states]
+    xs, ys = [s.position[0] for s in states], [s.position[1] for s in states]
+    k0 = 0
+    for k in range(1, len(states) + 1):  # one polyline per stretch in one cell
+        if k == len(states) or cell_at[k] != cell_at[k0]:
+            c = cell_at[k0]
+            ax.plot(xs[k0:k + 1], ys[k0:k + 1], lw=1.0 if many else 1.6,
+                    color=colors(c % 20) if c is not None else "#e74c3c")
+            k0 = k
+    ax.plot(xs[0], ys[0], "o", ms=3, color="#2c3e50")
+    t_state = [s.t_ns for s in states]
+    for e in events:
+        if e.level == "info" and (e.kind in ("cell", "status", "end", "outcome", "armed")
+                                  or (e.kind == "mode" and "->" not in e.text)):
+            continue  # routine, or the initial mode
+        s = states[max(0, bisect.bisect_right(t_state, e.t_ns) - 1)]
+        marker, color = ("x", "#c0392b") if e.level != "info" else ("^", "#2980b9")
+        ax.plot(s.position[0], s.position[1], marker, ms=7, color=color, zorder=6)
+        if not many and e.level != "info":  # label failsafes; routine events stay markers
+            ax.annotate(e.text[:32], (s.position[0], s.position[1]), fontsize=6, color=color,
+                        xytext=(3, 3), textcoords="offset points")
+    ts = [(s.t_ns - t0) * 1e-9 for s in states]
+    ax_v.plot(ts, [math.hypot(s.velocity[0], s.velocity[1]) for s in states], lw=0.8)
+    if goal is not None:
+        ax_d.plot(ts, [math.dist(s.position[:2], goal) for s in states], lw=0.8)
+    else:
+        ax_d.plot([(c.t_ns - t0) * 1e-9 for c in controls],
+                  [c.command.exit_distance_m if c.command.exit_distance_m is not None
+                   else math.nan for c in controls], lw=0.8)
+    if not many:
+        for e in events:
+            if e.level != "info":
+                for a in (ax_v, ax_d):
+                    a.axvline((e.t_ns - t0) * 1e-9, color="#c0392b", lw=0.6, ls="--")

@@ -30,7 +30,7 @@ from mcap.stream_reader import StreamReader
 from . import log as L
 from .control import Command, Controller
 from .errors import GainsError, LogError
-from .gains import GainTable, GoalObjective, from_dict
+from .gains import GainTable, from_dict
 
 Progress = Callable[[int, int], None]
 Fix = tuple[float, float]
@@ -395,13 +395,13 @@ def summarize(flight: Flight, *, dropout_s: float | None = None) -> Summary:
     period = float(flight.meta("period_s") or 0.05)
     if dropout_s is None:
         dropout_s = float(flight.meta("fix_timeout_s") or max(0.5, 3 * period))
-    groups = _by_run(flight)
+    groups = by_run(flight)
     free = free_space(flight)
     needed = _needed(flight.table)
     wire = flight.setpoint_frames if flight.kind == "fly" else ()
     runs = tuple(_run_summary(r, *groups[r], free, needed, dropout_s, wire if r == 0 else ())
                  for r in sorted(groups))
-    times = _times(flight.controls, flight.states, flight.events)
+    times = timestamps(flight.controls, flight.states, flight.events)
     end = [e for e in flight.events if e.kind == "end"]
     return Summary(
         source=flight.source, kind=flight.kind,
@@ -415,7 +415,7 @@ def summarize(flight: Flight, *, dropout_s: float | None = None) -> Summary:
 _Group = tuple[list[ControlRecord], list[StateRecord], list[FixesRecord], list[EventRecord]]
 
 
-def _by_run(flight: Flight) -> dict[int, _Group]:
+def by_run(flight: Flight) -> dict[int, _Group]:
     groups: dict[int, _Group] = {}
 
     def group(run: int) -> _Group:
@@ -435,7 +435,7 @@ def _by_run(flight: Flight) -> dict[int, _Group]:
     return groups
 
 
-def _times(*groups: Sequence[ControlRecord] | Sequence[StateRecord] | Sequence[EventRecord]
+def timestamps(*groups: Sequence[ControlRecord] | Sequence[StateRecord] | Sequence[EventRecord]
            ) -> list[int]:
     return [x.t_ns for g in groups for x in g]
 
@@ -464,7 +464,7 @@ def _run_summary(run: int, controls: list[ControlRecord], states: list[StateReco
                  fixes: list[FixesRecord], events: list[EventRecord], free: Any,
                  needed: dict[int, frozenset[int]], dropout_s: float,
                  wire: Sequence[int]) -> RunSummary:
-    times = _times(controls, states, events)
+    times = timestamps(controls, states, events)
     t0 = min(times) if times else 0
     clear, clear_at = _clearance(states, free, t0)
     rate, gap, gap_at, n_sent = _setpoints([c.t_ns for c in controls if c.sent is not None], t0)
@@ -669,7 +669,7 @@ def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
     latest: dict[int, StateRecord] = {}
     states = iter(flight.states)
     pending = next(states, None)
-    first = {run: min(_times(g[0], g[1], g[3])) for run, g in _by_run(flight).items()}
+    first = {run: min(timestamps(g[0], g[1], g[3])) for run, g in by_run(flight).items()}
     for c in flight.controls:
         while pending is not None and pending.t_ns <= c.t_ns:
             latest[pending.run] = pending
@@ -811,82 +811,8 @@ def report(path: str | Path, *, check_commands: bool = False, plot_path: str | P
 
 def plot(flight: Flight, path: str | Path, *, summary: Summary | None = None) -> None:
     """Floor plan with the trajectory coloured by cell and the events marked; speed and distance
-    to the goal (or to the exit face) over time. Raises LogError if the file cannot be written."""
-    import matplotlib.pyplot as plt  # only when plotting
+    to the goal (or to the exit face) over time (``lpmav.plot.flight_figure``). Raises LogError
+    if the file cannot be written."""
+    from .plot import flight_figure  # matplotlib only when plotting
 
-    from .plot import draw_cells  # selects the Agg backend
-
-    table = flight.table
-    if table is None:
-        raise LogError(flight.source, "no gain table stored in the log: cannot draw the plan")
-    summary = summary or summarize(flight)
-    fig = plt.figure(figsize=(12, 6.5))
-    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1))
-    ax, ax_v, ax_d = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1]), \
-        fig.add_subplot(grid[1, 1])
-    cells = flight.world_cells if flight.world_cells and \
-        len(flight.world_cells) == len(table.cells) else [c.vertices for c in table.cells]
-    draw_cells(ax, cells, table, title=f"{flight.source}: {summary.mission} ({flight.kind})")
-    goal = flight.world_goal or (table.objective.point
-                                 if isinstance(table.objective, GoalObjective) else None)
-    groups = _by_run(flight)
-    colors = plt.get_cmap("tab20")
-    for run in sorted(groups):
-        controls, states, _, events = groups[run]
-        _draw_run(ax, ax_v, ax_d, controls, states, events, goal, colors, len(groups) > 1)
-    ax_v.set_ylabel("speed (m/s)")
-    ax_d.set_ylabel("distance to goal (m)" if goal is not None else "distance to exit (m)")
-    ax_d.set_xlabel("time (s)")
-    for a in (ax_v, ax_d):
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=120)
-    except OSError as e:
-        raise LogError(str(path), e.strerror or str(e)) from None
-    finally:
-        plt.close(fig)
-
-
-def _draw_run(ax: Any, ax_v: Any, ax_d: Any, controls: Sequence[ControlRecord],
-              states: Sequence[StateRecord], events: Sequence[EventRecord],
-              goal: Point | None, colors: Any, many: bool) -> None:
-    if not states:
-        return
-    t0 = min(_times(controls, states, events))
-    t_ctl = [c.t_ns for c in controls]
-    cell_at = [controls[max(0, bisect.bisect_right(t_ctl, s.t_ns) - 1)].command.cell
-               if controls else None for s in states]
-    xs, ys = [s.position[0] for s in states], [s.position[1] for s in states]
-    k0 = 0
-    for k in range(1, len(states) + 1):  # one polyline per stretch in one cell
-        if k == len(states) or cell_at[k] != cell_at[k0]:
-            c = cell_at[k0]
-            ax.plot(xs[k0:k + 1], ys[k0:k + 1], lw=1.0 if many else 1.6,
-                    color=colors(c % 20) if c is not None else "#e74c3c")
-            k0 = k
-    ax.plot(xs[0], ys[0], "o", ms=3, color="#2c3e50")
-    t_state = [s.t_ns for s in states]
-    for e in events:
-        if e.level == "info" and (e.kind in ("cell", "status", "end", "outcome", "armed")
-                                  or (e.kind == "mode" and "->" not in e.text)):
-            continue  # routine, or the initial mode
-        s = states[max(0, bisect.bisect_right(t_state, e.t_ns) - 1)]
-        marker, color = ("x", "#c0392b") if e.level != "info" else ("^", "#2980b9")
-        ax.plot(s.position[0], s.position[1], marker, ms=7, color=color, zorder=6)
-        if not many and e.kind != "status":
-            ax.annotate(e.text[:28], (s.position[0], s.position[1]), fontsize=6, color=color,
-                        xytext=(3, 3), textcoords="offset points")
-    ts = [(s.t_ns - t0) * _NS for s in states]
-    ax_v.plot(ts, [math.hypot(s.velocity[0], s.velocity[1]) for s in states], lw=0.8)
-    if goal is not None:
-        ax_d.plot(ts, [math.dist(s.position[:2], goal) for s in states], lw=0.8)
-    else:
-        ax_d.plot([(c.t_ns - t0) * _NS for c in controls],
-                  [c.command.exit_distance_m if c.command.exit_distance_m is not None
-                   else math.nan for c in controls], lw=0.8)
-    if not many:
-        for e in events:
-            if e.level != "info":
-                for a in (ax_v, ax_d):
-                    a.axvline((e.t_ns - t0) * _NS, color="#c0392b", lw=0.6, ls="--")
+    flight_figure(flight, path, summary or summarize(flight))
