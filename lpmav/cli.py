@@ -125,6 +125,7 @@ example:
   python -m sitl_mock missions/building.yaml --link udpout:127.0.0.1:14550 &
   lpmav fly missions/building.gains.json --link udp:127.0.0.1:14550 --on-goal land
   lpmav fly office.gains.json --link tcp:127.0.0.1:5760 --no-arm --origin 2.0,-1.5,90
+  lpmav fly building.gains.json --link udp:127.0.0.1:14550 --sysid 1 --signing-key fleet.key
 exit status: 0 mission done (or stopped with Ctrl-C), 1 aborted by a failsafe, 2 bad arguments"""
 _DEMO_EXAMPLE = """\
 example:
@@ -163,6 +164,19 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     help="where the mission frame lies in the vehicle's local frame (default 0,0,0)")
     sp.add_argument("--sysid", type=_positive_int, metavar="N",
                     help="obey only this autopilot system id (default: the first autopilot heard)")
+    sp.add_argument("--compid", type=_positive_int, metavar="N",
+                    help="and only this component of it (default: the component whose autopilot "
+                    "heartbeat comes first, normally 1)")
+    sp.add_argument("--fix-source", type=_sys_comp, metavar="SYS:COMP",
+                    help="take LANDING_TARGET fixes only from this system:component, e.g. 1:100 "
+                    "for a companion camera (default: the autopilot)")
+    sp.add_argument("--fix-gate", type=_nonnegative, default=0.5, metavar="M",
+                    help="refuse a fix that jumps more than M metres (plus 2 m/s of motion) from "
+                    "its landmark's last fix (default 0.5; 0: off)")
+    sp.add_argument("--signing-key", type=Path, metavar="FILE",
+                    help="MAVLink 2 signing: sign everything sent, accept only what is signed with "
+                    "this key. FILE holds 64 hex digits or a passphrase (key = its SHA-256, as "
+                    "MAVProxy's 'signing setup'); keep it mode 600")
     sp.add_argument("--connect-timeout", type=_positive, default=30.0, metavar="S",
                     help="seconds to wait for a heartbeat (default 30)")
     sp.add_argument("--fix-timeout", type=_positive, default=0.3, metavar="S",
@@ -238,6 +252,15 @@ def _origin(text: str) -> object:
         return parse_origin(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _sys_comp(text: str) -> tuple[int, int]:
+    system, _, component = text.partition(":")
+    if not (system.isdigit() and component.isdigit() and 1 <= int(system) <= 255
+            and 0 <= int(component) <= 255):
+        raise argparse.ArgumentTypeError(f"expected SYS:COMP, system 1-255 and component 0-255 "
+                                         f"(e.g. 1:100), got {text!r}")
+    return int(system), int(component)
 
 
 def _positive_int(text: str) -> int:
@@ -412,10 +435,18 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from .fly import Flight, FlyOptions
     from .link import Link
 
+    from .fixgate import GateOptions
+    from .link import key_file_exposed, read_signing_key
+
     table = gains.load(args.gains)
+    key = read_signing_key(args.signing_key) if args.signing_key is not None else None
+    if key is not None and key_file_exposed(args.signing_key):
+        print(f"warning: --signing-key {args.signing_key}: other users may read it; chmod 600 it",
+              file=sys.stderr)
     options = FlyOptions(rate_hz=args.rate, fixes=args.fixes, no_arm=args.no_arm,
                          on_goal=args.on_goal, on_abort=args.on_abort, laps=args.laps,
-                         origin=args.origin, sysid=args.sysid,
+                         origin=args.origin, sysid=args.sysid, compid=args.compid,
+                         fix_source=args.fix_source, gate=GateOptions(jump_m=args.fix_gate),
                          connect_timeout_s=args.connect_timeout, fix_max_age_s=args.fix_timeout,
                          arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout)
     recorder = None
@@ -436,7 +467,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     tty = sys.stdout.isatty()
     status = _StatusLine() if tty else None
     say = status.say if status is not None else _say
-    link = Link(args.link, tap=_tap(recorder) if recorder is not None else None)
+    link = Link(args.link, tap=_tap(recorder) if recorder is not None else None,
+                signing_key=key)
+    del key
     flight = Flight(table, link, options, say=say, status=status, recorder=recorder)
     previous = signal.signal(signal.SIGTERM, _interrupt)  # a kill ends like Ctrl-C: hover, hold
     try:
@@ -450,7 +483,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if ignored:
         say("ignored: " + ", ".join(f"{n} {why}" for why, n in sorted(ignored.items())))
     if recorder is not None:
-        recorder.close(outcome.reason, level="info" if outcome.status == 0 else "error")
+        recorder.close(outcome.reason, level="info" if outcome.status == 0 else "error",
+                       rejected=ignored)
     where = f"; log {log_path}" if log_path else ""
     print(f"{'done' if outcome.status == 0 else 'aborted'}: {outcome.reason} "
           f"({flight.sent_setpoints} setpoints){where}")

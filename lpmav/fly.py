@@ -6,6 +6,14 @@ or with ``no_arm`` wait for the pilot to have done so; then loop at ``rate_hz``.
 comes from fixes no older than ``fix_max_age_s``; otherwise the loop commands zero velocity
 (hover) and, after ``lost_abort_s``, aborts. Rates and timeouts are measured on the wall clock
 passed in (``clock``).
+
+Only the autopilot (``sysid``/``compid``, default the first autopilot heard) is obeyed, and fixes
+come only from ``fix_source`` (default that autopilot). Fixes pass ``lpmav.fixgate`` first (no
+out-of-order, repeated or jumping fix reaches the controller); telemetry older than what is held
+is dropped. An autopilot whose time since boot goes back has rebooted: the flight aborts and
+commands nothing more (the vehicle lost its motors; it must not be re-armed from here).
+Everything refused is counted, and recorded as ``rejected`` events: the first of each reason at
+once, then a count every ``reject_report_s``.
 """
 from __future__ import annotations
 
@@ -17,8 +25,10 @@ from typing import Any, Literal, Protocol
 
 from . import frames
 from .control import Command, Controller
+from .fixgate import FixGate, GateOptions
 from .gains import GainTable, PatrolObjective
 from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mav, mode_name
+from .loopstats import LoopStats
 
 Say = Callable[[str], None]
 
@@ -35,6 +45,9 @@ class FlyOptions:
     laps: int | None = None
     origin: frames.Origin = frames.Origin()
     sysid: int | None = None
+    compid: int | None = None
+    fix_source: tuple[int, int] | None = None  # (system, component); None: the autopilot
+    gate: GateOptions = GateOptions()
     connect_timeout_s: float = 30.0
     heartbeat_timeout_s: float = 3.0
     fix_max_age_s: float = 0.3
@@ -45,6 +58,15 @@ class FlyOptions:
     goal_speed_m_s: float = 0.15
     pilot_wait_s: float = 120.0
     land_timeout_s: float = 60.0
+    start_attempts: int = 10  # mode and takeoff requests before giving up (a lossy link)
+    reject_report_s: float = 10.0
+
+
+#: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
+MAX_POSITION_M = 1.0e5
+MAX_SPEED_M_S = 100.0
+#: Time since boot that goes back by more than this (ms) is an autopilot reboot, not reordering.
+REBOOT_BACKSTEP_MS = 1000
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,7 +116,8 @@ class Telemetry:
     attitude: tuple[float, float, float] | None = None
     landed_state: int = 0
     landed_state_t: float = -math.inf
-    fixes: dict[int, tuple[tuple[float, float], float]] = field(default_factory=dict)
+    boot_ms: dict[str, int] = field(default_factory=dict)  # newest time_boot_ms, by message
+    rebooted: str | None = None
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)
     rejected: dict[str, int] = field(default_factory=dict)
@@ -128,11 +151,25 @@ class Flight:
         self._landmarks = {i: p for i, p in enumerate(table.landmarks)}
         self._last_status = -math.inf
         self._cycle = table.objective.cycle if isinstance(table.objective, PatrolObjective) else ()
+        self.gate = FixGate(options.gate)
+        self.loop = LoopStats(self.period_s)
+        self.fix_source = options.fix_source
+        self._rejects: dict[str, int] = {}  # reason -> refused since the last report
+        self._rejects_reported = -math.inf
+        link.on_reject = self._rejected
 
     # --- running ----------------------------------------------------------------------------
 
     def run(self) -> Outcome:
         """Connect, start, fly the mission and finish; every ending is an Outcome."""
+        try:
+            return self._run()
+        finally:
+            self._report_rejects()
+            if self.loop.work.n:
+                self._event("loop", self.loop.summary())
+
+    def _run(self) -> Outcome:
         try:
             self._connect()
             self._start()
@@ -156,7 +193,8 @@ class Flight:
         while self.tm.flavor is None:
             if self.clock() > deadline:
                 raise Aborted(f"no autopilot heartbeat on {self.link.url} within "
-                              f"{self.o.connect_timeout_s:g} s", recover=False)
+                              f"{self.o.connect_timeout_s:g} s{self._refused_hint()}",
+                              recover=False)
             self._pump(0.1)
         self.link.target_system, self.link.target_component = self.tm.sysid, self.tm.compid
         for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, max(20.0, self.o.rate_hz)),
@@ -180,16 +218,16 @@ class Flight:
             # PX4 enters OFFBOARD only while setpoints stream, and may switch to it disarmed
             self.streaming = True
             self._pump(1.2)
-            self._request_mode(want)
+            self._request_mode(want, self.o.start_attempts)
             self._arm()
             self.flying = True
             self._climb()
         else:
-            self._request_mode(want)
+            self._request_mode(want, self.o.start_attempts)
             self._arm()
             self.flying = True
             self._command_until(mav.MAV_CMD_NAV_TAKEOFF, lambda: self.link.takeoff(self.altitude_m),
-                                self._climbing)
+                                self._climbing, attempts=self.o.start_attempts)
             self._climb()
 
     def _wait_for_pilot(self, want: str) -> None:
@@ -225,10 +263,10 @@ class Flight:
             self._pump(1.0)
         self._event("armed", "vehicle armed")
 
-    def _request_mode(self, name: str) -> None:
+    def _request_mode(self, name: str, attempts: int = 5) -> None:
         assert self.tm.flavor is not None
         flavor = self.tm.flavor
-        for _ in range(5):
+        for _ in range(attempts):
             if self.tm.mode == name:
                 break
             self._command_ack(mav.MAV_CMD_DO_SET_MODE, lambda: self.link.set_mode(flavor, name),
@@ -264,6 +302,7 @@ class Flight:
         while True:
             self._pump_to(next_t, stream=False)
             now = self.clock()
+            due = next_t
             next_t += period
             if next_t < now:  # we overran: skip the missed ticks rather than burst
                 self.overruns += 1
@@ -275,6 +314,7 @@ class Flight:
             ok = cmd.status in ("ok", "goal") and (self.table.order == 1 or velocity is not None)
             sent = self._send_command(cmd) if ok else self._send_hover()
             self._record(now, fixes, ages, velocity, cmd, sent)
+            self.loop.tick(now, now - due, self.clock() - now)
             if cmd.cell != last_cell and cmd.cell is not None:
                 self._event("cell", f"cell {cmd.cell}" + (f" (from {last_cell})"
                                                           if last_cell is not None else ""))
@@ -334,7 +374,7 @@ class Flight:
         if self.o.fixes == "pose":
             return self._pose_fixes(now)
         fixes, ages = {}, {}
-        for lid, (fix, t) in self.tm.fixes.items():
+        for lid, (fix, t) in self.gate.held().items():
             age = now - t
             if age <= self.o.fix_max_age_s:
                 fixes[lid], ages[lid] = fix, age
@@ -364,14 +404,18 @@ class Flight:
     def _check_vehicle(self) -> None:
         now = self.clock()
         assert self.tm.flavor is not None
+        if self.tm.rebooted is not None:
+            raise Aborted(f"the autopilot rebooted ({self.tm.rebooted}): abort; not commanding "
+                          "it any more", recover=False)
         if now - self.tm.heartbeat_t > self.o.heartbeat_timeout_s:
             raise Aborted(f"heartbeat lost for {now - self.tm.heartbeat_t:.1f} s: abort")
         want = guided_mode(self.tm.flavor)
+        if self.flying and not self.tm.armed:  # before the mode: a reboot also changes the mode
+            raise Aborted(f"the vehicle disarmed unexpectedly (mode {self.tm.mode})",
+                          recover=False)
         if self.flying and self.tm.mode != want:
             raise Aborted(f"pilot took over (mode {self.tm.mode}): stopped sending",
                           recover=False)
-        if self.flying and not self.tm.armed:
-            raise Aborted("the vehicle disarmed unexpectedly", recover=False)
         # only a landed state sent after we saw the vehicle up there: one from before the takeoff
         # is still the latest if the link lost those sent during the climb
         if (self.airborne and self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
@@ -487,32 +531,35 @@ class Flight:
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if self.tm.flavor is None:
             if kind == "HEARTBEAT" and flavor_of(msg) is not None and (
-                    self.o.sysid is None or src == self.o.sysid):
+                    self.o.sysid is None or src == self.o.sysid) and (
+                    self.o.compid is None or comp == self.o.compid):
                 self.tm.flavor = flavor_of(msg)
                 self.tm.sysid, self.tm.compid = src, comp
+                self.fix_source = self.o.fix_source or (src, comp)
             else:
                 return
+        if kind == "LANDING_TARGET" and (src, comp) == self.fix_source:
+            self._fix(msg, now)
+            return
         if src != self.tm.sysid or comp != self.tm.compid:
-            self.link.stats.count("from another system or component")
+            self.link.reject("from another system or component")
             return
         if kind == "HEARTBEAT":
             self._heartbeat(msg, now)
         elif kind == "LOCAL_POSITION_NED":
-            values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-            if all(math.isfinite(v) for v in values):
-                self.tm.position_ned = (msg.x, msg.y, msg.z)
-                self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
-                self.tm.position_t = now
-                self._record_state(now)
-            else:
-                self.link.stats.count("non-finite LOCAL_POSITION_NED")
+            if self._newer(msg, kind):
+                self._position(msg, now)
         elif kind == "ATTITUDE":
+            if not self._newer(msg, kind):
+                return
             if all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
                 self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
+            else:
+                self.link.reject("non-finite ATTITUDE")
         elif kind == "EXTENDED_SYS_STATE":
             self.tm.landed_state, self.tm.landed_state_t = msg.landed_state, now
         elif kind == "LANDING_TARGET":
-            self._fix(msg, now)
+            self.link.reject("fix from a component other than --fix-source")
         elif kind == "COMMAND_ACK":
             self.tm.acks[msg.command] = (msg.result, now)
         elif kind == "STATUSTEXT":
@@ -531,16 +578,82 @@ class Flight:
         self.tm.heartbeat_t = now
         self.tm.heartbeats += 1
 
+    def _position(self, msg: Any, now: float) -> None:
+        values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        if not all(math.isfinite(v) for v in values):
+            self.link.reject("non-finite LOCAL_POSITION_NED")
+        elif max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > \
+                MAX_SPEED_M_S:
+            self.link.reject("absurd LOCAL_POSITION_NED")
+        else:
+            self.tm.position_ned = (msg.x, msg.y, msg.z)
+            self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
+            self.tm.position_t = now
+            self._record_state(now)
+
+    def _newer(self, msg: Any, kind: str) -> bool:
+        """Telemetry newer than what is held (by time since boot); notes a reboot when that
+        time goes back by more than reordering could explain."""
+        ms, last = int(msg.time_boot_ms), self.tm.boot_ms.get(kind)
+        if last is not None and ms < last - REBOOT_BACKSTEP_MS and self.tm.rebooted is None:
+            self.tm.rebooted = f"its time since boot went back from {last / 1000:.1f} s to " \
+                               f"{ms / 1000:.1f} s"
+        elif last is not None and ms <= last:
+            self.link.reject("telemetry out of order or repeated")
+            return False
+        self.tm.boot_ms[kind] = ms
+        return True
+
     def _fix(self, msg: Any, now: float) -> None:
         yaw = self.tm.attitude[2] if self.tm.attitude is not None else None
         decoded = decode_fix(msg, self.o.origin, yaw)
         if isinstance(decoded, str):
-            self.link.stats.count(f"fix rejected: {decoded}")
+            self.link.reject(f"fix rejected: {decoded}")
             return
         if not 0 <= decoded.landmark < len(self.table.landmarks):
-            self.link.stats.count("fix of an unknown landmark id")
+            self.link.reject("fix of an unknown landmark id")
             return
-        self.tm.fixes[decoded.landmark] = (decoded.fix, now)
+        measured = msg.time_usec * 1e-6 if msg.time_usec > 0 else None
+        velocity = self._velocity(now) if self.tm.position_ned is not None else None
+        why = self.gate.offer(decoded.landmark, decoded.fix, received=now, measured=measured,
+                              velocity=velocity)
+        if why is not None:
+            self.link.reject(why)
+
+    # --- what was refused ----------------------------------------------------------------------
+
+    def _rejected(self, reason: str, raw: bytes) -> None:
+        """The link refused something: the first of each reason is recorded at once, then the
+        counts every ``reject_report_s``."""
+        if reason not in self._rejects:
+            frame = f" (first bytes {raw[:24].hex(' ')})" if raw else ""
+            self._log_reject(f"first {reason}{frame}")
+            self._rejects[reason] = 0
+        else:
+            self._rejects[reason] += 1
+        if self.clock() - self._rejects_reported >= self.o.reject_report_s:
+            self._report_rejects()
+
+    def _report_rejects(self) -> None:
+        due = {r: n for r, n in self._rejects.items() if n}
+        if due:
+            self._log_reject("; ".join(f"{n} more {r}" for r, n in sorted(due.items())))
+        self._rejects = dict.fromkeys(self._rejects, 0)
+        self._rejects_reported = self.clock()
+
+    def _log_reject(self, text: str) -> None:
+        if self.rec is not None:
+            self.rec.event(time.time_ns(), "rejected", text, "warning")
+
+    def _refused_hint(self) -> str:
+        refused = self.link.stats.ignored
+        if not refused:
+            return ""
+        worst = max(refused, key=lambda r: refused[r])
+        hint = ""
+        if "signature" in worst or "signed" in worst:
+            hint = ": is --signing-key the autopilot's key, and does the autopilot sign?"
+        return f" ({sum(refused.values())} frames refused, most as {worst}{hint})"
 
     # --- output -------------------------------------------------------------------------------
 

@@ -125,7 +125,7 @@ def load(path: str | Path) -> GainTable:
     except OSError as e:
         raise GainsError(path.name, "", e.strerror or str(e)) from None
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        data = json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as e:
         raise GainsError(path.name, f"line {e.lineno}, column {e.colno}",
                          f"not valid JSON: {e.msg}") from None
@@ -138,15 +138,47 @@ def save(table: GainTable, path: str | Path) -> None:
     """Write a gain table (full-precision floats), atomically: a reader never sees half a file."""
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(to_dict(table), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    tmp.write_text(dumps(to_dict(table)), encoding="utf-8")
     tmp.replace(path)
 
 
+def dumps(data: Mapping[str, Any]) -> str:
+    """The JSON text of a table's ``to_dict``: one line per top-level key, landmark and cell.
+
+    Each line comes from json's C encoder (``indent=`` runs the pure-Python one, four times
+    slower on a table of thousands of cells); floats are written in full precision either way.
+    """
+    def enc(value: object) -> str:
+        return json.dumps(value, allow_nan=False)
+
+    lines = []
+    for key, value in data.items():
+        if key in ("landmarks", "cells") and value:
+            items = ",\n  ".join(map(enc, value))
+            lines.append(f"{enc(key)}: [\n  {items}\n ]")
+        else:
+            lines.append(f"{enc(key)}: {enc(value)}")
+    return "{\n " + ",\n ".join(lines) + "\n}\n"
+
+
 MAX_BYTES = 512 * 1024 * 1024
+#: Bounds on what a table may hold (those of mission files): beyond them it is not a floor plan.
+MAX_CELLS = 50_000
+MAX_LANDMARKS = 200_000
 
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not a number a gain table may hold")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    # json keeps the last of two equal keys; a table with two "K1" must not fly either silently
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
 
 
 def to_dict(table: GainTable) -> dict[str, Any]:
@@ -221,15 +253,18 @@ class _Reader:
             raise self.fail(f"{at}.{k}" if at else k, "required key is missing")
         return m[k]
 
-    def list(self, v: object, at: str, n: int | None = None) -> Sequence[Any]:
+    def list(self, v: object, at: str, n: int | None = None, *,
+             most: int | None = None) -> Sequence[Any]:
         if not isinstance(v, list):
             raise self.fail(at, "expected a list")
         if n is not None and len(v) != n:
             raise self.fail(at, f"expected a list of {n}, got {len(v)}")
+        if most is not None and len(v) > most:
+            raise self.fail(at, f"{len(v)} entries; at most {most} allowed")
         return v
 
     def number(self, v: object, at: str, *, positive: bool = False) -> float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
             raise self.fail(at, "expected a finite number")
         if positive and not v > 0:
             raise self.fail(at, "expected a number > 0")
@@ -275,13 +310,15 @@ def from_dict(data: object, *, source: str = "") -> GainTable:
     if not isinstance(name, str):
         raise rd.fail("mission", "expected a string")
     params = _params(rd, rd.mapping(rd.key(top, "params", ""), "params"), order)
-    landmarks = tuple(rd.point(p, f"landmarks[{i}]")
-                      for i, p in enumerate(rd.list(rd.key(top, "landmarks", ""), "landmarks")))
-    raw_cells = rd.list(rd.key(top, "cells", ""), "cells")
+    landmarks = tuple(rd.point(p, f"landmarks[{i}]") for i, p in enumerate(
+        rd.list(rd.key(top, "landmarks", ""), "landmarks", most=MAX_LANDMARKS)))
+    ids = _landmark_ids(rd, landmarks)
+    raw_cells = rd.list(rd.key(top, "cells", ""), "cells", most=MAX_CELLS)
     if not raw_cells:
         raise rd.fail("cells", "expected at least one cell")
     cells = tuple(_cell(rd, c, i, order, len(landmarks), len(raw_cells))
                   for i, c in enumerate(raw_cells))
+    _check_cells(rd, cells, ids)
     objective = _objective(rd, rd.mapping(rd.key(top, "objective", ""), "objective"), cells)
     version_str = top.get("lpmav_version")
     return GainTable(mission=name, frame=frame, order=order, params=params, objective=objective,
@@ -320,7 +357,9 @@ def _cell(rd: _Reader, raw: object, i: int, order: int, n_landmarks: int, n_cell
     nb = rd.mapping(rd.key(c, "neighbors", at), f"{at}.neighbors")
     neighbors = []
     for face, cell in nb.items():
-        if not (isinstance(face, str) and face.isdigit() and int(face) < k):
+        # canonical decimal only: "01" and "1" would be one face twice
+        if not (isinstance(face, str) and face.isdigit() and face.isascii() and int(face) < k
+                and str(int(face)) == face):
             raise rd.fail(f"{at}.neighbors", f"key {face!r} is not a face index 0..{k - 1}")
         neighbors.append((int(face), rd.integer(cell, f"{at}.neighbors.{face}", n_cells)))
     ids = tuple(rd.integer(v, f"{at}.landmark_ids[{j}]", max(n_landmarks, 1))
@@ -337,7 +376,8 @@ def _cell(rd: _Reader, raw: object, i: int, order: int, n_landmarks: int, n_cell
     s_b = tuple(rd.number(v, f"{at}.slack.S_b[{j}]")
                 for j, v in enumerate(rd.list(rd.key(slack, "S_b", f"{at}.slack"), f"{at}.slack.S_b")))
     margins = None
-    if isinstance(m := c.get("margins"), Mapping):
+    if c.get("margins") is not None:
+        m = rd.mapping(c["margins"], f"{at}.margins")
         margins = CellMargins(*(rd.optional(m.get(key), f"{at}.margins.{key}")
                                 for key in ("wall_m", "progress_m", "exit_time_s")))
     corners = tuple((rd.integer(q[0], f"{at}.corners[{j}][0]", k), rd.point(q[1], f"{at}.corners[{j}][1]"))
@@ -373,6 +413,73 @@ def _objective(rd: _Reader, o: Mapping[str, Any], cells: tuple[CellGains, ...]) 
             raise rd.fail("objective.patrol", "expected a cycle of distinct cell ids")
         return PatrolObjective(cycle)
     raise rd.fail("objective", "expected 'goal' or 'patrol'")
+
+
+def _finite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer of hundreds of digits
+        return False
+
+
+def _landmark_ids(rd: _Reader, landmarks: tuple[Point, ...]) -> dict[Point, int]:
+    """Landmark id by position; two landmarks at one position would make the cells ambiguous."""
+    ids: dict[Point, int] = {}
+    for i, p in enumerate(landmarks):
+        if p in ids:
+            raise rd.fail(f"landmarks[{i}]", f"{list(p)} is also landmark {ids[p]}; landmarks "
+                          "are distinct points")
+        ids[p] = i
+    return ids
+
+
+def _check_cells(rd: _Reader, cells: tuple[CellGains, ...], ids: dict[Point, int]) -> None:
+    """What the controller relies on: each cell a convex polygon of landmarks, each neighbour
+    across a face holding that same face, and each goal exit at a vertex of its cell."""
+    edges: dict[tuple[int, int], int] = {}
+    for c in cells:
+        at = f"cells[{c.id}]"
+        for k, v in enumerate(c.vertices):
+            if v not in ids:
+                raise rd.fail(f"{at}.vertices[{k}]", f"{list(v)} is not a landmark (the "
+                              "controller locates cells by their vertex landmarks)")
+        if len(set(c.vertices)) != len(c.vertices):
+            raise rd.fail(f"{at}.vertices", "a vertex is repeated; expected distinct vertices")
+        if not _convex(c.vertices):
+            raise rd.fail(f"{at}.vertices", "expected a convex polygon (cells are convex)")
+        if len(set(c.landmark_ids)) != len(c.landmark_ids):
+            raise rd.fail(f"{at}.landmark_ids", "expected distinct landmark ids")
+        if isinstance(c.exit, GoalExit) and c.exit.goal not in c.vertices:
+            raise rd.fail(f"{at}.exit.goal", f"{list(c.exit.goal)} is not a vertex of the cell")
+        ring = [ids[v] for v in c.vertices]
+        for k, a in enumerate(ring):
+            edges[(a, ring[(k + 1) % len(ring)])] = c.id
+    for c in cells:
+        ring = [ids[v] for v in c.vertices]
+        for face, other in c.neighbors:
+            a, b = ring[face], ring[(face + 1) % len(ring)]
+            if edges.get((b, a)) != other:
+                raise rd.fail(f"cells[{c.id}].neighbors.{face}", f"cell {other} does not share "
+                              f"face {face} ({list(c.vertices[face])} to "
+                              f"{list(c.vertices[(face + 1) % len(ring)])})")
+
+
+def _convex(poly: Sequence[Point]) -> bool:
+    """Counter-clockwise and convex, collinear vertices allowed, winding once round.
+
+    >>> _convex(((0, 0), (1, 0), (2, 0), (2, 1))), _convex(((0, 0), (2, 0), (1, 0.1), (1, 1)))
+    (True, False)
+    """
+    n, turning = len(poly), 0.0
+    for k in range(n):
+        (ax, ay), (bx, by), (cx, cy) = poly[k - 1], poly[k], poly[(k + 1) % n]
+        ux, uy, wx, wy = bx - ax, by - ay, cx - bx, cy - by
+        cross, dot = ux * wy - uy * wx, ux * wx + uy * wy
+        # a relative test (the sine of the turn), as mapcheck.reflex_vertex
+        if cross < -1e-9 * math.hypot(ux, uy) * math.hypot(wx, wy):
+            return False
+        turning += math.atan2(cross, dot)
+    return abs(turning - 2 * math.pi) < 1e-6  # a pentagram turns left everywhere, twice round
 
 
 def _signed_area(poly: Sequence[Point]) -> float:

@@ -205,9 +205,12 @@ def _inner_rings(rings: list[list[Point]],
                  quads: dict[tuple[Point, Point], list[Point]]) -> list[list[Point]]:
     """Each ring's offset polyline through every quad's inner vertices, in ring order."""
     after = {a: b for (a, b) in quads}  # key (a, b): inner edge from a to b, ring direction
+    first: dict[Point, Point] = {}  # wall vertex -> inner vertex of the first quad starting there
+    for q in quads.values():
+        first.setdefault(q[0], q[3])
     out = []
     for ring in rings:
-        start = next(q[3] for q in quads.values() if q[0] == ring[0])
+        start = first[ring[0]]
         line, p = [start], after[start]
         while p != start:
             line.append(p)
@@ -239,13 +242,14 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
     if goal is not None and any(goal in ring for ring in rings):
         goal_room = math.inf  # a goal on a wall (a door) is a ring vertex: no quad can hold it
     dirs, depth = [], []
+    caster = _RayCaster(free)
     for ring in rings:
         n = len(ring)
         d_ring, l_ring = [], []
         for k in range(n):
             u, v, w = ring[k - 1], ring[k], ring[(k + 1) % n]
             m, half = _bisector(u, v, w)
-            reach = _ray_reach(free, v, m)
+            reach = caster.reach(v, m, beyond=2.5 * cap)
             d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
             length = min(cap, reach / 2.5) * (1 + 0.02 * _jitter(v))
             if goal is not None and math.dist(v, goal) < 3 * length + goal_room:
@@ -297,6 +301,7 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             quad = [ring[k], ring[(k + 1) % n], off[(k + 1) % n], off[k]]
             if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= 1e-6:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
+    shapely.prepare(free)  # one index for all the segments (and every round of _layer)
     inside = shapely.covered_by(lines, free)
     for j in np.flatnonzero(~inside).tolist():
         bad.update(owner[j])
@@ -314,17 +319,57 @@ def _unit(x: float, y: float) -> Point:
     return (x / n, y / n)
 
 
-def _ray_reach(free: ShPolygon, q: Point, m: Point) -> float:
-    """Distance from q along m to the next wall (the ray starts just off q)."""
-    x0, y0, x1, y1 = free.bounds
-    far = 2 * math.hypot(x1 - x0, y1 - y0)
-    ray = shapely.LineString([q, (q[0] + far * m[0], q[1] + far * m[1])])
-    best = far
-    for x, y in shapely.get_coordinates(ray.intersection(free.boundary)):
-        d = math.hypot(x - q[0], y - q[1])
-        if d > 1e-9 * far:
-            best = min(best, d)
-    return best
+class _RayCaster:
+    """Distances along rays from wall vertices to the walls of one free space.
+
+    Exactly what intersecting the ray with the whole boundary gives (GEOS snaps where a ray
+    grazes a wall, and then the grazed wall counts as hit), but that costs a pass over every
+    wall per ray. When a caller only needs to know whether a wall is nearer than ``beyond``
+    (the layer depth is ``min(cap, reach / 2.5)``), a short ray is enough: if no wall but the
+    ones through the ray's start comes within ``1e-6 far`` of it, and those leave it at an angle,
+    no snapping can make a hit nearer than ``beyond`` and the answer is ``far``.
+    """
+
+    def __init__(self, free: ShPolygon) -> None:
+        x0, y0, x1, y1 = free.bounds
+        self.far = 2 * math.hypot(x1 - x0, y1 - y0)
+        self.boundary = free.boundary
+        # GEOS's snapping tolerance grows with the coordinates' magnitude: far from the origin
+        # (relative to the map's size) the short ray may not be enough
+        self.short_ok = max(abs(x0), abs(y0), abs(x1), abs(y1)) <= 1e3 * self.far
+        self.segments = np.concatenate([np.stack([c[:-1], c[1:]], axis=1) for c in
+                                        (shapely.get_coordinates(r) for r in
+                                         (free.exterior, *free.interiors))])
+        self.tree = shapely.STRtree(shapely.linestrings(self.segments))
+
+    def reach(self, q: Point, m: Point, *, beyond: float = math.inf) -> float:
+        """Distance from q along m to the next wall (the ray starts just off q), or ``far``
+        when no wall is nearer than ``beyond``."""
+        far = self.far
+        if self.short_ok and beyond < far and self._clear(q, m, beyond * (1 + 1e-6)):
+            return far
+        ray = shapely.LineString([q, (q[0] + far * m[0], q[1] + far * m[1])])
+        best = far
+        for x, y in shapely.get_coordinates(ray.intersection(self.boundary)):
+            d = math.hypot(x - q[0], y - q[1])
+            if d > 1e-9 * far:
+                best = min(best, d)
+        return best
+
+    def _clear(self, q: Point, m: Point, length: float) -> bool:
+        """No wall within ``1e-6 far`` of the ray's first ``length`` but those through q, and
+        those at an angle of more than half a degree to the ray."""
+        margin = 1e-6 * self.far
+        reach = length + margin
+        short = shapely.LineString([q, (q[0] + reach * m[0], q[1] + reach * m[1])])
+        near = self.tree.query(short, predicate="dwithin", distance=margin)
+        a, b = self.segments[near, 0], self.segments[near, 1]
+        d = b - a
+        norm = np.hypot(d[:, 0], d[:, 1])
+        t = np.clip(((q[0] - a[:, 0]) * d[:, 0] + (q[1] - a[:, 1]) * d[:, 1]) / norm ** 2, 0, 1)
+        off = np.hypot(a[:, 0] + t * d[:, 0] - q[0], a[:, 1] + t * d[:, 1] - q[1])
+        sin = np.abs(d[:, 0] * m[1] - d[:, 1] * m[0]) / norm
+        return bool(((off <= 1e-10 * self.far) & (sin > 0.01)).all())
 
 
 def _wall_pieces(coords: list[Point], step: float, cuts: set[Point],

@@ -5,6 +5,7 @@ Solver statuses are translated in one table; a failed solve is reported by statu
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 import time
@@ -29,7 +30,11 @@ FEASIBILITY_TOL = 1e-9
 
 @dataclass(slots=True)
 class Lp:
-    """``min cost.x  s.t.  row_lower <= A x <= row_upper, col_lower <= x <= col_upper`` (CSR A)."""
+    """``min cost.x  s.t.  row_lower <= A x <= row_upper, col_lower <= x <= col_upper`` (CSR A).
+
+    ``start`` has ``n_row + 1`` entries. The arrays may be shared between LPs: copy before
+    changing one.
+    """
 
     n_col: int
     n_row: int
@@ -41,13 +46,12 @@ class Lp:
     col_upper: np.ndarray
     row_lower: np.ndarray
     row_upper: np.ndarray
-    coo: tuple[np.ndarray, np.ndarray, np.ndarray]
 
     @classmethod
     def from_coo(cls, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, *, n_row: int,
                  cost: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
                  row_lower: np.ndarray, row_upper: np.ndarray) -> Lp:
-        """Build from triplets (duplicates are summed)."""
+        """Build from triplets (duplicates are summed, zeros dropped)."""
         rows = np.asarray(rows, dtype=np.int64)
         cols = np.asarray(cols, dtype=np.int64)
         vals = np.asarray(vals, dtype=float)
@@ -66,17 +70,46 @@ class Lp:
         np.cumsum(np.bincount(rows, minlength=n_row), out=start[1:])
         return cls(n_col, n_row, start, cols.astype(np.int32), vals, np.asarray(cost, float),
                    np.asarray(col_lower, float), np.asarray(col_upper, float),
-                   np.asarray(row_lower, float), np.asarray(row_upper, float), (rows, cols, vals))
+                   np.asarray(row_lower, float), np.asarray(row_upper, float))
 
-    def extend(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, *, n_col: int,
-               n_row: int, cost: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
-               row_lower: np.ndarray, row_upper: np.ndarray) -> Lp:
-        """A larger LP: these triplets added to this one's matrix, new bounds and cost."""
-        r0, c0, v0 = self.coo
-        return Lp.from_coo(np.concatenate([r0, rows]), np.concatenate([c0, cols]),
-                           np.concatenate([v0, vals]), n_row=n_row, cost=cost,
-                           col_lower=col_lower, col_upper=col_upper, row_lower=row_lower,
-                           row_upper=row_upper)
+
+@dataclass(frozen=True, slots=True)
+class L1Stage:
+    """The fixed part of ``solve_then_l1``'s second stage for LPs of one layout.
+
+    New columns ``t >= |x[columns]|`` (rows ``x_c - t <= 0``, ``-x_c - t <= 0``), and the
+    stage-1 objective's columns, which become a row.
+    """
+
+    n_col: int
+    columns: np.ndarray
+    t_lower: np.ndarray
+    t_upper: np.ndarray
+    t_start: np.ndarray
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    row_start: np.ndarray
+    row_index: np.ndarray
+    row_value: np.ndarray
+    objective_cols: np.ndarray
+    objective_coef: np.ndarray
+    objective_start: np.ndarray
+    objective_lower: np.ndarray
+    zero_cost: np.ndarray
+
+    @classmethod
+    def of(cls, columns: np.ndarray, cost: np.ndarray) -> L1Stage:
+        """For LPs with objective ``cost`` whose entries ``columns`` get the L1 penalty."""
+        n, n_col = len(columns), len(cost)
+        t = n_col + np.arange(n, dtype=np.int32)
+        index = np.empty(4 * n, dtype=np.int32)
+        index[0::4], index[1::4], index[2::4], index[3::4] = columns, t, columns, t
+        nz = np.flatnonzero(cost).astype(np.int32)
+        return cls(n_col, np.asarray(columns, dtype=np.int32), np.zeros(n), np.full(n, _INF),
+                   np.zeros(n, dtype=np.int32), np.full(2 * n, -_INF), np.zeros(2 * n),
+                   np.arange(0, 4 * n, 2, dtype=np.int32), index,
+                   np.tile([1.0, -1.0, -1.0, -1.0], n), nz, cost[nz].astype(float),
+                   np.zeros(1, dtype=np.int32), np.array([-_INF]), np.zeros(len(nz)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,35 +150,31 @@ def solve(lp: Lp) -> LpResult:
     return _run(h, lp.n_col)
 
 
-def solve_then_l1(lp: Lp, columns: np.ndarray, weights: np.ndarray,
+def solve_then_l1(lp: Lp, stage: L1Stage, weights: np.ndarray,
                   tolerance: float) -> tuple[LpResult, LpResult]:
     """Lexicographic: solve ``lp``, then keep its optimum within ``tolerance * max(1, |opt|)``
-    and minimise ``sum weights * |x[columns]|``, warm-started in the same HiGHS model.
+    and minimise ``sum weights * |x[stage.columns]|``, warm-started in the same HiGHS model.
 
-    Returns both results; the second is not run when the first is not optimal.
+    Returns both results (the first without its point); the second is not run when the first
+    is not optimal.
     """
     h = _highs()
     if not _pass(h, lp):
         failed = LpResult("model error", np.zeros(lp.n_col), float("nan"), 0.0)
         return failed, failed
-    first = _run(h, lp.n_col)
+    first = _run(h, lp.n_col, point=False)
     if first.status != "optimal":
         return first, first
-    n = len(columns)
-    # t_j >= |x_c|: new columns t with cost w, rows x_c - t_j <= 0 and -x_c - t_j <= 0
-    h.addCols(n, weights.astype(float), np.zeros(n), np.full(n, _INF), 0,
-              np.zeros(n, dtype=np.int32), np.zeros(0, dtype=np.int32), np.zeros(0))
-    t = lp.n_col + np.arange(n, dtype=np.int32)
-    cols = np.empty(4 * n, dtype=np.int32)
-    cols[0::4], cols[1::4], cols[2::4], cols[3::4] = columns, t, columns, t
-    vals = np.tile([1.0, -1.0, -1.0, -1.0], n)
-    h.addRows(2 * n, np.full(2 * n, -_INF), np.zeros(2 * n), 4 * n,
-              np.arange(0, 4 * n, 2, dtype=np.int32), cols, vals)
-    nz = np.flatnonzero(lp.cost).astype(np.int32)
+    n = len(stage.columns)
+    h.addCols(n, weights, stage.t_lower, stage.t_upper, 0, stage.t_start, stage.t_start[:0],
+              stage.t_lower[:0])
+    h.addRows(2 * n, stage.row_lower, stage.row_upper, 4 * n, stage.row_start, stage.row_index,
+              stage.row_value)
     bound = first.objective + tolerance * max(1.0, abs(first.objective))
-    h.addRows(1, np.array([-_INF]), np.array([bound]), len(nz), np.zeros(1, dtype=np.int32), nz,
-              lp.cost[nz])
-    h.changeColsCost(len(nz), nz, np.zeros(len(nz)))
+    nz = stage.objective_cols
+    h.addRows(1, stage.objective_lower, np.array([bound]), len(nz), stage.objective_start, nz,
+              stage.objective_coef)
+    h.changeColsCost(len(nz), nz, stage.zero_cost)
     second = _run(h, lp.n_col + n)
     return first, LpResult(second.status, second.x[:lp.n_col], second.objective, second.highs_s)
 
@@ -155,11 +184,12 @@ def _pass(h: highspy.Highs, lp: Lp) -> bool:
     status = h.passModel(lp.n_col, lp.n_row, len(lp.index), 2, 1, 0.0, lp.cost,
                          _clip(lp.col_lower), _clip(lp.col_upper), _clip(lp.row_lower),
                          _clip(lp.row_upper), lp.start[:-1], lp.index, lp.value,
-                         np.zeros(lp.n_col, dtype=np.int32))
+                         _integrality(lp.n_col))
     return bool(status != highspy.HighsStatus.kError)
 
 
-def _run(h: highspy.Highs, n_col: int) -> LpResult:
+def _run(h: highspy.Highs, n_col: int, *, point: bool = True) -> LpResult:
+    """Run HiGHS on its current model; ``point=False`` leaves the primal point out (empty)."""
     started = time.perf_counter()
     h.run()
     model_status = h.getModelStatus()
@@ -178,8 +208,13 @@ def _run(h: highspy.Highs, n_col: int) -> LpResult:
     elapsed = time.perf_counter() - started
     if name != "optimal":
         return LpResult(name, np.zeros(n_col), float("nan"), elapsed)
-    x = np.asarray(h.getSolution().col_value, dtype=float)
-    return LpResult(name, x, float(h.getInfo().objective_function_value), elapsed)
+    x = np.asarray(h.getSolution().col_value, dtype=float) if point else np.zeros(0)
+    return LpResult(name, x, float(h.getObjectiveValue()), elapsed)
+
+
+@functools.lru_cache(maxsize=64)
+def _integrality(n_col: int) -> np.ndarray:
+    return np.zeros(n_col, dtype=np.int32)
 
 
 @contextlib.contextmanager
@@ -202,4 +237,5 @@ def _quiet_stdout() -> Iterator[None]:
 
 
 def _clip(a: np.ndarray) -> np.ndarray:
-    return np.clip(a, -_INF, _INF)
+    # HiGHS's infinity is IEEE inf in highspy: numpy's inf passes as it is
+    return a if _INF == np.inf else np.clip(a, -_INF, _INF)

@@ -2,14 +2,26 @@
 
 Messages from anyone but the configured autopilot (system and component id) are counted and
 ignored; malformed or absurd fixes never reach the controller. MAVLink 2 throughout.
+
+Everything the link refuses is counted by reason (``LinkStats``) and handed to ``on_reject``
+(the flight records it): frames with a bad CRC or length, bytes that are no frame at all, unknown
+message ids, and with signing (``Signing``) every frame unsigned, wrongly signed or replayed.
+Over UDP each datagram is parsed on its own, so a truncated frame cannot swallow the next one, and
+once the autopilot is known (``target_system``/``target_component``) the link sends only to the
+address its heartbeats come from: another sender on the port hears nothing of the flight.
 """
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import os
 import select
+import stat
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 framing
@@ -18,7 +30,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from . import frames  # noqa: E402
-from .errors import LinkError  # noqa: E402
+from .errors import LinkError, UsageError  # noqa: E402
 
 Flavor = Literal["ardupilot", "px4"]
 
@@ -109,25 +121,148 @@ def decode_fix(msg: Any, origin: frames.Origin, yaw_rad: float | None) -> RawFix
 
 @dataclass
 class LinkStats:
-    """Counters of what the link ignored or rejected, by reason."""
+    """Counters of what the link ignored or rejected, by reason (a small fixed set of reasons)."""
 
     ignored: dict[str, int] = field(default_factory=dict)
 
     def count(self, reason: str) -> None:
         self.ignored[reason] = self.ignored.get(reason, 0) + 1
 
+    @property
+    def total(self) -> int:
+        return sum(self.ignored.values())
+
 
 Tap = Callable[[str, Any, bytes], None]
+#: ``on_reject(reason, raw)``: raw is the refused bytes when there are any.
+Reject = Callable[[str, bytes], None]
+
+# --- signing --------------------------------------------------------------------------------
+
+#: MAVLink 2 signing timestamps: 10 us units since 2015-01-01 00:00 UTC.
+_SIGNING_EPOCH_S = 1420070400
+#: A new signed stream may start at most this far (10 us units: one minute) behind our clock.
+_NEW_STREAM_SLACK = 6_000_000
+
+
+def read_signing_key(path: str | Path) -> bytes:
+    """The 32-byte MAVLink 2 signing key in a key file. Raises UsageError naming the file.
+
+    The file holds one line: 64 hexadecimal digits (the key itself), or else a passphrase, whose
+    SHA-256 is the key, as MAVProxy's ``signing setup PASSPHRASE`` derives it (so one passphrase
+    file serves lpmav, the mock and an autopilot set up with MAVProxy; MAVProxy needs ASCII).
+
+    >>> import tempfile
+    >>> with tempfile.NamedTemporaryFile("w", suffix=".key", delete=False) as f:
+    ...     _ = f.write("correct horse battery staple\\n")
+    >>> read_signing_key(f.name).hex()[:16]
+    'c4bbcb1fbec99d65'
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise UsageError(f"--signing-key {path}: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise UsageError(f"--signing-key {path}: not text; write the key as 64 hexadecimal "
+                         "digits or a passphrase on one line") from None
+    if not text or "\n" in text:
+        raise UsageError(f"--signing-key {path}: expected one line (64 hexadecimal digits or a "
+                         f"passphrase), got {'nothing' if not text else 'several lines'}")
+    if len(text) == 64 and all(c in "0123456789abcdefABCDEF" for c in text):
+        return bytes.fromhex(text)
+    return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+def key_file_exposed(path: str | Path) -> bool:
+    """Whether other users may read the key file (it should be mode 600, as an ssh key)."""
+    try:
+        return bool(Path(path).stat().st_mode & (stat.S_IRWXG | stat.S_IRWXO))
+    except OSError:
+        return False
+
+
+def signing_timestamp(now_s: float | None = None) -> int:
+    """The MAVLink 2 signing timestamp of a wall-clock time (default: now)."""
+    t = time.time() if now_s is None else now_s
+    return int(max(0.0, t - _SIGNING_EPOCH_S) * 100_000)
+
+
+class SignatureCheck:
+    """Verifies incoming MAVLink 2 signatures; installed as the parser's ``check_signature``.
+
+    pymavlink's own check records a stream's timestamp before it compares the signature, so one
+    forged frame with a far-future timestamp would make every later genuine frame look replayed;
+    this one records nothing until the signature holds. ``reason`` says why the last frame failed.
+    """
+
+    def __init__(self, key: bytes, mav_: Any) -> None:
+        self._key, self._mav = bytes(key), mav_
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.reason = ""
+
+    def __call__(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        expected = hashlib.sha256(self._key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
+            self.reason = "wrong signature"
+            return False
+        stream = (link_id, src_system, src_component)
+        last = self.streams.get(stream)
+        if last is not None and timestamp <= last:
+            self.reason = "replayed signed frame (timestamp not newer)"
+            return False
+        if last is None and timestamp + _NEW_STREAM_SLACK < self._mav.signing.timestamp:
+            self.reason = "signed frame more than a minute old"
+            return False
+        self.streams[stream] = timestamp
+        self._mav.signing.timestamp = max(self._mav.signing.timestamp, timestamp)
+        return True
+
+
+def _signed_flag(data: bytes | bytearray) -> bool:
+    return len(data) > 2 and data[0] == mav.PROTOCOL_MARKER_V2 and bool(
+        data[2] & mav.MAVLINK_IFLAG_SIGNED)
+
+
+def _bad_data_reason(msg: Any, check: SignatureCheck | None) -> str:
+    """A short, fixed reason for a BAD_DATA from pymavlink's robust parser."""
+    why = str(getattr(msg, "reason", ""))
+    if why == "Invalid signature":
+        if not _signed_flag(msg.data):
+            return "unsigned frame"
+        return check.reason if check is not None and check.reason else "wrong signature"
+    if why.startswith("Bad prefix") or why.startswith("invalid MAVLink prefix"):
+        return "bytes that are not a MAVLink frame"
+    if "CRC" in why:
+        return "bad CRC"
+    if "length" in why:
+        return "bad frame length"
+    if "incompat_flags" in why:
+        return "unknown header flags"
+    return "malformed frame"
+
+
+# --- the link -------------------------------------------------------------------------------
+
+#: Datagrams read per ``receive`` at most, so a flood cannot hold the loop.
+MAX_DATAGRAMS = 2000
+_UDP_MAX = 65535
 
 
 class Link:
     """One MAVLink connection (pymavlink connection string, e.g. ``udp:127.0.0.1:14550``).
 
-    ``tap(direction, msg, raw_bytes)`` sees every message both ways (for the flight recorder).
+    ``tap(direction, msg, raw_bytes)`` sees every message both ways (for the flight recorder);
+    ``on_reject(reason, raw)`` every frame refused. With ``signing_key`` every message sent is
+    signed and only correctly signed messages are received (MAVLink 2 signing, link id 0).
     """
 
     def __init__(self, url: str, *, source_system: int = 255, source_component: int = 191,
-                 tap: Tap | None = None) -> None:
+                 tap: Tap | None = None, signing_key: bytes | None = None) -> None:
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=source_component,
@@ -136,11 +271,28 @@ class Link:
             raise LinkError(f"cannot open {url}: {e}") from None
         self.url = url
         self.mav = self.conn.mav
+        self.mav.robust_parsing = True  # bad frames come back as BAD_DATA, with the reason
         self.stats = LinkStats()
         self.tap = tap
+        self.on_reject: Reject | None = None
         self.target_system = 0
         self.target_component = 0
+        self.signed = signing_key is not None
+        self._check: SignatureCheck | None = None
+        if signing_key is not None:
+            self._setup_signing(signing_key)
         self._fd = getattr(self.conn, "fd", None)
+        self._udp = isinstance(self.conn, mavutil.mavudp)
+        self._server = self._udp and bool(self.conn.udp_server)
+        self.peer: tuple[str, int] | None = None  # where the autopilot's heartbeats come from
+
+    def _setup_signing(self, key: bytes) -> None:
+        if len(key) != 32:
+            raise UsageError("a MAVLink 2 signing key is 32 bytes")
+        self.conn.setup_signing(bytes(key), sign_outgoing=True, allow_unsigned_callback=None,
+                                initial_timestamp=signing_timestamp(), link_id=0)
+        self._check = SignatureCheck(bytes(key), self.mav)
+        self.mav.check_signature = self._check  # see SignatureCheck: pymavlink's is unsafe
 
     def close(self) -> None:
         try:
@@ -158,31 +310,88 @@ class Link:
                 return
             except (OSError, ValueError):
                 pass
-        import time
         time.sleep(timeout_s)
 
+    def reject(self, reason: str, raw: bytes = b"") -> None:
+        """Count a refused frame or message (also for the flight's own checks)."""
+        self.stats.count(reason)
+        if self.on_reject is not None:
+            self.on_reject(reason, raw)
+
     def receive(self) -> list[Any]:
-        """Every message waiting, decoded; bad frames are counted, not returned."""
+        """Every message waiting, decoded; refused frames are counted, not returned."""
+        if self._udp:
+            return self._receive_datagrams()
         out = []
         for _ in range(10_000):
             try:
                 msg = self.conn.recv_msg()
-            except Exception:  # a malformed frame can make pymavlink's parser raise
-                self.stats.count("unparsable frame")
+            except Exception:  # noqa: BLE001 - a serial or TCP read may fail in many ways
+                self.reject("unparsable frame")
                 continue
             if msg is None:
                 break
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                self.stats.count("bad frame (CRC or truncated)")
-                continue
-            if self.tap is not None:
-                self.tap("in", msg, bytes(msg.get_msgbuf()))
-            out.append(msg)
+            if self._accept(msg):
+                out.append(msg)
         return out
 
+    def _receive_datagrams(self) -> list[Any]:
+        out: list[Any] = []
+        for _ in range(MAX_DATAGRAMS):
+            try:
+                data, addr = self.conn.port.recvfrom(_UDP_MAX)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ECONNREFUSED after an ICMP port unreachable
+                break
+            msgs = self._parse_datagram(data)
+            for msg in msgs:
+                if self._accept(msg):
+                    out.append(msg)
+                    self._note_sender(msg, addr)
+            if self._server and self.peer is None and msgs:
+                self.conn.clients.add(addr)  # until the autopilot is known, answer everyone
+        return out
+
+    def _parse_datagram(self, data: bytes) -> list[Any]:
+        """The messages of one datagram; bytes left over are a truncated frame."""
+        m = self.mav
+        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+        try:
+            msgs = m.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - robust parsing should not raise; a datagram is lost
+            msgs = []
+            self.reject("unparsable frame", data[:64])
+        if m.buf_len() > 0:
+            self.reject("truncated frame", bytes(m.buf[m.buf_index:m.buf_index + 64]))
+        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+        return msgs
+
+    def _accept(self, msg: Any) -> bool:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.reject(_bad_data_reason(msg, self._check), bytes(msg.data[:64]))
+            return False
+        if kind.startswith("UNKNOWN_"):
+            self.reject("unknown message id", bytes(msg.get_msgbuf()[:64]))
+            return False
+        if self.tap is not None:
+            self.tap("in", msg, bytes(msg.get_msgbuf()))
+        return True
+
+    def _note_sender(self, msg: Any, addr: tuple[str, int]) -> None:
+        """Send to the autopilot alone once its heartbeat is heard (signed, with signing)."""
+        if not (self._server and self.target_system and msg.get_type() == "HEARTBEAT"
+                and msg.get_srcSystem() == self.target_system
+                and msg.get_srcComponent() == self.target_component):
+            return
+        if addr != self.peer:
+            self.peer = addr
+            self.conn.clients = {addr}
+            self.conn.clients_last_alive = {addr: time.time()}
+
     def send(self, msg: Any) -> None:
-        """Send one message (built with ``self.mav.*_encode``)."""
+        """Send one message (built with ``self.mav.*_encode``), signed when signing is on."""
         try:
             self.mav.send(msg)
         except OSError as e:

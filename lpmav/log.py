@@ -468,9 +468,39 @@ def _plain(obj: Any) -> Any:
 
 def flight_metadata(*, link: str, autopilot: str, argv: Sequence[str],
                     start_ns: int) -> dict[str, str]:
-    """The ``lpmav`` metadata a flight records (all values strings, as MCAP wants)."""
+    """The ``lpmav`` metadata a flight records (all values strings, as MCAP wants).
+
+    The command line is recorded with secrets redacted (``redact_argv``).
+    """
     return {"lpmav_version": __version__, "link": link, "autopilot": autopilot,
-            "command_line": " ".join(argv), "start_time": iso_time(start_ns)}
+            "command_line": " ".join(redact_argv(argv)), "start_time": iso_time(start_ns)}
+
+
+#: Options whose value is a secret, or names one: never written to a log.
+SECRET_OPTIONS = ("--signing-key",)
+REDACTED = "<redacted>"
+
+
+def redact_argv(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the value of every SECRET_OPTIONS option replaced by REDACTED.
+
+    >>> redact_argv(["lpmav", "fly", "--signing-key", "k.txt", "--signing-key=x", "t.json"])
+    ['lpmav', 'fly', '--signing-key', '<redacted>', '--signing-key=<redacted>', 't.json']
+    """
+    out: list[str] = []
+    hide_next = False
+    for arg in argv:
+        if hide_next:
+            out.append(REDACTED)
+            hide_next = False
+            continue
+        option, eq, _ = arg.partition("=")
+        if option in SECRET_OPTIONS:
+            out.append(f"{option}={REDACTED}" if eq else arg)
+            hide_next = not eq
+        else:
+            out.append(arg)
+    return out
 
 
 def iso_time(t_ns: int) -> str:
@@ -749,10 +779,11 @@ class Recorder:
         return dict(self._counts)
 
     def close(self, outcome: str = "closed", *, level: Level = "info",
-              t_ns: int | None = None) -> None:
+              t_ns: int | None = None, rejected: Mapping[str, int] | None = None) -> None:
         """Record how the run ended, write the summary and finish the file. Safe to call twice.
 
-        ``t_ns`` defaults to the latest message time.
+        ``t_ns`` defaults to the latest message time. ``rejected`` (reason -> count: what the
+        link refused) goes into the ``lpmav.end`` metadata as JSON, key ``rejected``.
         """
         with self._lock:
             if self._closed:
@@ -763,9 +794,11 @@ class Recorder:
             atexit.unregister(self._at_exit)
             try:
                 if self.error is None:
-                    self._writer.add_metadata("lpmav.end", {
-                        "outcome": outcome, "end_time_ns": str(t),
-                        "messages": str(sum(self._counts.values()))})
+                    end = {"outcome": outcome, "end_time_ns": str(t),
+                           "messages": str(sum(self._counts.values()))}
+                    if rejected:
+                        end["rejected"] = json.dumps(dict(sorted(rejected.items())))
+                    self._writer.add_metadata("lpmav.end", end)
                     self._writer.finish()  # type: ignore[no-untyped-call]
                 self._file.close()
             except OSError as e:

@@ -26,6 +26,15 @@ MAX_VERTICES = 200_000
 MAX_CELLS = 50_000
 #: Coordinates beyond this (m) are not an indoor floor plan and lose float precision in the LP.
 MAX_COORD_M = 1.0e6
+#: Physical ranges of the vehicle and controller numbers: outside them a file describes no indoor
+#: multirotor, and HiGHS meets coefficients it cannot scale (it then fails or does not stop).
+MAX_SPEED_M_S = 100.0
+MAX_ACCEL_M_S2 = 100.0
+MAX_ALTITUDE_M = 100.0
+RATE_RANGE = (1e-6, 1e3)        # c_b, c_v, c_dyn, 1/s
+WEIGHT_RANGE = (1e-6, 1e6)      # w_b, w_l
+#: Polygons thinner than this (m; twice the area over the perimeter) are slivers, not rooms.
+MIN_THICKNESS_M = 1e-3
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,11 +130,19 @@ def parse_yaml(text: str, source: str) -> object:
         mark = e.problem_mark or e.context_mark
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         what = " ".join(s for s in (e.context, e.problem) if s) or "malformed YAML"
-        raise MissionError(source, where, f"YAML syntax error: {what}") from None
+        raise MissionError(source, where, f"YAML syntax error: {_one_line(what)}") from None
+    except yaml.reader.ReaderError as e:  # a control character, or bytes that are not text
+        raise MissionError(source, f"character {e.position + 1}", f"not YAML text: {e.reason} "
+                           f"({e.character!r})") from None
     except yaml.YAMLError as e:
-        raise MissionError(source, "", f"YAML error: {e}") from None
+        raise MissionError(source, "", f"YAML error: {_one_line(str(e))}") from None
     except RecursionError:
         raise MissionError(source, "", "YAML nested too deeply") from None
+
+
+def _one_line(text: str) -> str:
+    """Error text on one line (the CLI's ``error:`` line), whitespace runs collapsed."""
+    return " ".join(text.split())
 
 
 def parse(data: object, *, source: str = "") -> Mission:
@@ -149,6 +166,7 @@ def parse(data: object, *, source: str = "") -> Mission:
     controller = _controller(top.get("controller", {}), vehicle.order, source)
     map_ = _mapping(_require(top, "map", "", source), "map", source)
     _reject_unknown(map_, _MAP_KEYS, "map", source)
+    _check_raw_size(map_, source)  # before reading any vertex: YAML aliases can multiply lists
     boundary = _polygon(_require(map_, "boundary", "map", source), "map.boundary", source)
     obstacles_raw = map_.get("obstacles", [])
     if obstacles_raw is None:
@@ -157,11 +175,14 @@ def parse(data: object, *, source: str = "") -> Mission:
                       for i, o in enumerate(_sequence(obstacles_raw, "map.obstacles", source)))
     cells, max_cell_size = _cells(map_, source)
     _check_size(boundary, obstacles, cells, source)
+    if max_cell_size is not None:
+        _check_cell_count(boundary, max_cell_size, source)
     objective = _objective(_require(top, "objective", "", source), cells is not None, source)
     mission = Mission(name=name, boundary=boundary, obstacles=obstacles, cells=cells,
                       max_cell_size=max_cell_size, objective=objective, vehicle=vehicle,
                       controller=controller, source=source)
     mapcheck.check(mission)
+    _check_thickness(mission)
     return mission
 
 
@@ -228,7 +249,9 @@ def _reject_unknown(table: Mapping[str, object], allowed: Collection[str], at: s
     if unknown := sorted(set(table) - set(allowed)):
         near = difflib.get_close_matches(unknown[0], allowed, n=1)
         hint = f" (did you mean {near[0]!r}?)" if near else f" (expected one of: {', '.join(allowed)})"
-        raise MissionError(source, f"{at}.{unknown[0]}" if at else unknown[0], f"unknown key{hint}")
+        # a key from the file goes into the error line: quoted unless it is a plain name
+        key = unknown[0] if re.fullmatch(r"[\w.-]+", unknown[0]) else repr(unknown[0])
+        raise MissionError(source, f"{at}.{key}" if at else key, f"unknown key{hint}")
 
 
 def _require(table: Mapping[str, object], key: str, at: str, source: str) -> object:
@@ -268,16 +291,25 @@ def _kind(value: object) -> str:
 
 
 def _number(value: object, at: str, source: str, *, positive: bool = False,
-            nonnegative: bool = False) -> float:
+            nonnegative: bool = False, within: tuple[float, float] | None = None,
+            unit: str = "") -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise MissionError(source, at, f"expected a number, got {_kind(value)}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:  # a YAML integer of hundreds of digits
+        raise MissionError(source, at, "expected a finite number, got an integer too large "
+                           "for a float") from None
     if not math.isfinite(x):
         raise MissionError(source, at, f"expected a finite number, got {value!r}")
     if positive and not x > 0:
         raise MissionError(source, at, f"expected a number > 0, got {value!r}")
     if nonnegative and x < 0:
         raise MissionError(source, at, f"expected a number >= 0, got {value!r}")
+    if within is not None and x > within[1]:
+        raise MissionError(source, at, f"expected at most {within[1]:g}{unit}, got {x:g}")
+    if within is not None and x < within[0]:
+        raise MissionError(source, at, f"expected at least {within[0]:g}{unit}, got {x:g}")
     return x
 
 
@@ -324,25 +356,27 @@ def _vehicle(table: Mapping[str, object], source: str) -> Vehicle:
         raise MissionError(source, "vehicle.order", f"expected 1 or 2, got {_kind(order)}")
     assert isinstance(order, int)
     max_speed = _number(_require(table, "max_speed", "vehicle", source), "vehicle.max_speed",
-                        source, positive=True)
+                        source, positive=True, within=(0.0, MAX_SPEED_M_S), unit=" m/s")
     max_accel = None
     if order == 2 or "max_accel" in table:
         max_accel = _number(_require(table, "max_accel", "vehicle", source), "vehicle.max_accel",
-                            source, positive=True)
-    altitude = _number(table.get("altitude", 1.5), "vehicle.altitude", source, positive=True)
+                            source, positive=True, within=(0.0, MAX_ACCEL_M_S2), unit=" m/s^2")
+    altitude = _number(table.get("altitude", 1.5), "vehicle.altitude", source, positive=True,
+                       within=(0.0, MAX_ALTITUDE_M), unit=" m")
     clearance = _number(table.get("clearance", 0.0), "vehicle.clearance", source, nonnegative=True)
     return Vehicle(order, max_speed, max_accel, altitude, clearance)
 
 
 def _rates(value: object, order: int, at: str, source: str) -> tuple[float, ...]:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        c = _number(value, at, source, positive=True)
+        c = _number(value, at, source, positive=True, within=RATE_RANGE, unit=" 1/s")
         return (c,) * order
     seq = _sequence(value, at, source) if not isinstance(value, (int, float)) else None
     if seq is None or len(seq) != order:
         shape = "a number or [c0]" if order == 1 else "[c0, c1] or a number c meaning [c, c]"
         raise MissionError(source, at, f"order {order}: expected {shape}, got {_kind(value)}")
-    return tuple(_number(v, f"{at}[{i}]", source, positive=True) for i, v in enumerate(seq))
+    return tuple(_number(v, f"{at}[{i}]", source, positive=True, within=RATE_RANGE, unit=" 1/s")
+                 for i, v in enumerate(seq))
 
 
 def _controller(value: object, order: int, source: str) -> ControllerParams:
@@ -351,7 +385,9 @@ def _controller(value: object, order: int, source: str) -> ControllerParams:
     c_b0, c_v0 = _DEFAULT_RATES[order]
     c_b = _rates(table["c_b"], order, "controller.c_b", source) if "c_b" in table else c_b0
     c_v = _rates(table["c_v"], order, "controller.c_v", source) if "c_v" in table else c_v0
-    scalars = {key: _number(table.get(key, 1.0), f"controller.{key}", source, positive=True)
+    scalars = {key: _number(table.get(key, 1.0), f"controller.{key}", source, positive=True,
+                            within=RATE_RANGE if key == "c_dyn" else WEIGHT_RANGE,
+                            unit=" 1/s" if key == "c_dyn" else "")
                for key in ("c_dyn", "w_b", "w_l")}
     return ControllerParams(c_b=c_b, c_v=c_v, **scalars)
 
@@ -376,6 +412,67 @@ def _cells(map_: Mapping[str, object], source: str) -> tuple[tuple[Polygon, ...]
     return tuple(_polygon(c, f"map.cells[{i}]", source) for i, c in enumerate(seq)), None
 
 
+def _raw_len(value: object) -> int:
+    return len(value) if isinstance(value, Sequence) and not isinstance(value, (str, bytes)) else 0
+
+
+def _check_raw_size(map_: Mapping[str, object], source: str) -> None:
+    """Count the vertices a map asks for from list lengths alone (each is O(1)).
+
+    A YAML alias repeats a list by reference, so a small file can hold a list of a million
+    polygons of a million vertices each; reading it vertex by vertex would never end.
+    """
+    total = _raw_len(map_.get("boundary"))
+    for key in ("obstacles", "cells"):
+        polygons = map_.get(key)
+        if _raw_len(polygons) > MAX_CELLS:
+            raise MissionError(source, f"map.{key}", f"{_raw_len(polygons)} polygons; at most "
+                               f"{MAX_CELLS} allowed")
+        if isinstance(polygons, Sequence) and not isinstance(polygons, (str, bytes)):
+            total += sum(_raw_len(p) for p in polygons)
+    if total > MAX_VERTICES:
+        raise MissionError(source, "map", f"{total} vertices in all; at most {MAX_VERTICES} "
+                           "allowed")
+
+
+def _check_cell_count(boundary: Polygon, max_cell_size: float, source: str) -> None:
+    """``max_cell_size`` may not ask for more than MAX_CELLS cells.
+
+    A cell of diameter d has at most the area of a disc of diameter d, so the floor needs at
+    least ``area / (pi d^2 / 4)`` cells: a lower bound, whatever the decomposition.
+    """
+    area = abs(_signed_area(boundary))
+    at_least = area / (math.pi * max_cell_size ** 2 / 4.0)
+    if at_least > MAX_CELLS:
+        smallest = math.sqrt(area / MAX_CELLS * 4.0 / math.pi)
+        raise MissionError(source, "map.max_cell_size", f"{max_cell_size:g} m would split the "
+                           f"floor ({area:.4g} m^2) into more than {at_least:.3g} cells; at most "
+                           f"{MAX_CELLS} allowed: use at least {smallest:.3g} m")
+
+
+def _check_thickness(mission: Mission) -> None:
+    """No sliver polygons: twice the area over the perimeter (a strip's width) >= MIN_THICKNESS_M.
+
+    Runs after mapcheck, which names zero-area and self-intersecting polygons first.
+    """
+    named = [("map.boundary", mission.boundary)]
+    named += [(f"map.obstacles[{i}]", o) for i, o in enumerate(mission.obstacles)]
+    named += [(f"map.cells[{i}]", c) for i, c in enumerate(mission.cells or ())]
+    for at, poly in named:
+        perimeter = sum(math.hypot(q[0] - p[0], q[1] - p[1])
+                        for p, q in zip(poly, poly[1:] + poly[:1]))
+        thickness = 2.0 * abs(_signed_area(poly)) / perimeter
+        if thickness < MIN_THICKNESS_M:
+            raise MissionError(mission.source, at, f"a sliver: {thickness:.3g} m thick (twice "
+                               f"its area over its perimeter); at least {MIN_THICKNESS_M:g} m "
+                               "expected (remove it or widen it)")
+
+
+def _signed_area(polygon: Polygon) -> float:
+    return 0.5 * sum(p[0] * q[1] - q[0] * p[1]
+                     for p, q in zip(polygon, polygon[1:] + polygon[:1]))
+
+
 def _check_size(boundary: Polygon, obstacles: tuple[Polygon, ...],
                 cells: tuple[Polygon, ...] | None, source: str) -> None:
     total = len(boundary) + sum(map(len, obstacles)) + sum(map(len, cells or ()))
@@ -395,6 +492,9 @@ def _objective(value: object, explicit: bool, source: str) -> Objective:
     if key == "goal":
         return Goal(_point(table["goal"], "objective.goal", source))
     seq = _sequence(table[key], f"objective.{key}", source)
+    if len(seq) > MAX_CELLS:
+        raise MissionError(source, f"objective.{key}", f"{len(seq)} entries; at most "
+                           f"{MAX_CELLS} allowed")
     if key == "patrol":
         if len(seq) < 2:
             raise MissionError(source, "objective.patrol", "expected at least 2 waypoints")

@@ -12,7 +12,8 @@ from .errors import CellInfeasible, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter
-from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, certify, solve_cell
+from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, Outcome, solve_cells
+from .parallel import Pool
 from .mission import Goal, Mission
 from .route import Routing, route
 
@@ -25,7 +26,13 @@ WEAK_PROGRESS = 0.02
 
 @dataclass(frozen=True, slots=True)
 class Timings:
-    """Wall-clock seconds of each planning stage; ``highs_s`` is HiGHS's own solve time."""
+    """Wall-clock seconds of each planning stage; ``highs_s`` is HiGHS's own solve time.
+
+    ``lp_s`` is the wall time of all the LPs. Within it, ``build_s`` (rows and matrices, one
+    numpy pass per cell shape), ``solve_s`` (the HiGHS calls of each cell, ``highs_s`` included)
+    and ``check_s`` (certificates, slacks and margins) are summed over every process when
+    ``jobs > 1``, like ``highs_s``.
+    """
 
     decompose_s: float
     route_s: float
@@ -33,6 +40,10 @@ class Timings:
     highs_s: float
     worst_cell_s: float
     worst_cell: int
+    build_s: float = 0.0
+    solve_s: float = 0.0
+    check_s: float = 0.0
+    jobs: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,24 +88,31 @@ REFINE_ROUNDS = 4
 REFINE_FACTOR = 0.7
 
 
-def plan(mission: Mission, *, progress: Progress | None = None) -> PlanResult:
+#: With ``jobs > 1``, maps of at least this many cells solve their LPs in several processes
+#: (below it, starting a process costs more than it saves).
+PARALLEL_MIN_CELLS = 1500
+
+
+def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1) -> PlanResult:
     """Plan a checked mission. Raises PlanInfeasible listing every infeasible cell.
 
     With ``cells: auto``, cells that cannot be made feasible are refined: the mission is
     re-planned with a smaller ``max_cell_size`` (at most REFINE_ROUNDS times), and a warning
-    says so.
+    says so. ``jobs > 1`` solves the LPs of a large map in that many processes (the results are
+    the same).
     """
     notes: list[str] = []
-    for _ in range(REFINE_ROUNDS):
-        try:
-            result = _plan_once(mission, progress)
-        except _Refine as r:
-            notes.append(f"cells {list(r.cells)[:8]} were infeasible at this size: re-planned "
-                         f"with map.max_cell_size {r.size:.2f} m")
-            mission = replace(mission, max_cell_size=r.size)
-            continue
-        return replace(result, warnings=tuple(notes) + result.warnings)
-    return _plan_once(mission, progress, refine=False)
+    with Pool(jobs) as pool:
+        for _ in range(REFINE_ROUNDS):
+            try:
+                result = _plan_once(mission, progress, pool)
+            except _Refine as r:
+                notes.append(f"cells {list(r.cells)[:8]} were infeasible at this size: "
+                             f"re-planned with map.max_cell_size {r.size:.2f} m")
+                mission = replace(mission, max_cell_size=r.size)
+                continue
+            return replace(result, warnings=tuple(notes) + result.warnings)
+        return _plan_once(mission, progress, pool, refine=False)
 
 
 class _Refine(Exception):
@@ -105,7 +123,8 @@ class _Refine(Exception):
         self.size, self.cells = size, cells
 
 
-def _plan_once(mission: Mission, progress: Progress | None, *, refine: bool = True) -> PlanResult:
+def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, *,
+               refine: bool = True) -> PlanResult:
     t0 = time.perf_counter()
     dec = decompose(mission)
     t1 = time.perf_counter()
@@ -113,18 +132,9 @@ def _plan_once(mission: Mission, progress: Progress | None, *, refine: bool = Tr
     t2 = time.perf_counter()
     params = lp_params(mission)
     specs = cell_specs(dec, routing)
-    solutions: list[CellSolution] = []
-    failures: list[CellInfeasible] = []
-    exits = list(routing.exits)
-    for i, spec in enumerate(specs):
-        try:
-            sol, exits[i] = _solve_with_fallback(spec, params, i, dec, routing)
-        except CellInfeasible as e:
-            failures.append(e)
-        else:
-            solutions.append(sol)
-        if progress is not None:
-            progress(i + 1, len(specs))
+    timing: dict[str, float] = {}
+    outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing)
+    failures = [o for o in outcomes if isinstance(o, CellInfeasible)]
     if failures:
         floor = max(4 * mission.vehicle.clearance, 0.5)
         # smaller cells help progress (depth * c_v <= u_max), not a clearance too wide for a passage
@@ -136,42 +146,91 @@ def _plan_once(mission: Mission, progress: Progress | None, *, refine: bool = Tr
             if size >= floor:
                 raise _Refine(size, tuple(f.cell for f in failures))
         raise PlanInfeasible(tuple(failures))
+    solutions = [o for o in outcomes if isinstance(o, CellSolution)]
     routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
+    table = _table(mission, dec, routing, solutions)
     t3 = time.perf_counter()
     worst = max(range(len(solutions)), key=lambda i: solutions[i].solve_s)
     timings = Timings(decompose_s=t1 - t0, route_s=t2 - t1, lp_s=t3 - t2,
                       highs_s=sum(s.highs_s for s in solutions),
-                      worst_cell_s=solutions[worst].solve_s, worst_cell=worst)
-    table = _table(mission, dec, routing, solutions)
+                      worst_cell_s=solutions[worst].solve_s, worst_cell=worst,
+                      build_s=timing.get("build", 0.0), solve_s=timing.get("solve", 0.0),
+                      check_s=timing.get("check", 0.0),
+                      jobs=pool.jobs if pool.used else 1)
     return PlanResult(table, dec, routing, timings, tuple(_warnings(mission, dec, routing)))
 
 
-def _solve_with_fallback(spec: CellSpec, params: LpParams, i: int, dec: Decomposition,
-                         routing: Routing) -> tuple[CellSolution, Exit]:
-    """Solve for the routed exit; if it is infeasible or weak, try the other loop-free exits."""
-    first: CellInfeasible | None = None
-    best: tuple[CellSolution, Exit] | None = None
-    for exit_ in [routing.exits[i], *routing.alternatives(dec, i)]:
-        if isinstance(exit_, FaceExit):
-            spec = replace(spec, exit_face=exit_.face)
-        try:
-            sol = solve_cell(spec, params, i)
-        except CellInfeasible as e:
-            first = first or e
-            continue
-        if (violation := certify(spec, params, sol)) > CERT_TOL:
-            raise SolverError(i, "certificate", f"gains violate a constraint by {violation:.3g}")
-        if best is None or sol.S_l < best[0].S_l:
-            best = (sol, exit_)
-        if not isinstance(exit_, FaceExit) or sol.S_l < -WEAK_PROGRESS * params.u_max:
+def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, routing: Routing,
+                 pool: Pool, progress: Progress | None,
+                 timing: dict[str, float]) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
+    """Every cell's LP for its routed exit; a cell whose exit is infeasible or weak tries its
+    other loop-free exits, best route first, in rounds of one more exit per cell.
+
+    Raises the SolverError of the lowest cell that has one (a failed solve or certificate).
+    """
+    n = len(specs)
+    best: list[tuple[CellSolution, Exit] | None] = [None] * n
+    first: list[CellInfeasible | None] = [None] * n
+    errors: dict[int, SolverError] = {}
+    others: dict[int, list[FaceExit]] = {}
+    todo: list[tuple[int, Exit]] = [(i, routing.exits[i]) for i in range(n)]
+    for round_ in range(n + 1):
+        if not todo:
             break
-    if best is None:
-        assert first is not None
-        raise first
-    if best[1] != routing.exits[i]:
-        log.info("cell %d: exit through face %s instead (the routed exit was %s)", i,
-                 getattr(best[1], "face", "?"), "infeasible" if first else "weak")
-    return best
+        cells = [replace(specs[i], exit_face=e.face)
+                 if isinstance(e, FaceExit) and e.face != specs[i].exit_face else specs[i]
+                 for i, e in todo]
+        ids = [i for i, _ in todo]
+        outcomes = _solve(cells, params, ids, pool, progress if round_ == 0 else None, timing)
+        again = []
+        for (i, exit_), o in zip(todo, outcomes):
+            if isinstance(o, SolverError):
+                errors[i] = o
+                continue
+            if isinstance(o, CellInfeasible):
+                first[i] = first[i] or o
+            else:
+                assert isinstance(o, CellSolution)
+                if o.violation > CERT_TOL:
+                    errors[i] = SolverError(i, "certificate",
+                                            f"gains violate a constraint by {o.violation:.3g}")
+                    continue
+                if best[i] is None or o.S_l < best[i][0].S_l:  # type: ignore[index]
+                    best[i] = (o, exit_)
+                if not isinstance(exit_, FaceExit) or o.S_l < -WEAK_PROGRESS * params.u_max:
+                    continue
+            if i not in others:
+                others[i] = routing.alternatives(dec, i)
+            if others[i]:
+                again.append((i, others[i].pop(0)))
+        todo = again
+    if errors:
+        raise errors[min(errors)]
+    out: list[CellSolution | CellInfeasible] = []
+    exits = list(routing.exits)
+    for i in range(n):
+        found = best[i]
+        if found is None:
+            failed = first[i]
+            assert failed is not None
+            out.append(failed)
+            continue
+        out.append(found[0])
+        exits[i] = found[1]
+        if found[1] != routing.exits[i]:
+            log.info("cell %d: exit through face %s instead (the routed exit was %s)", i,
+                     getattr(found[1], "face", "?"), "infeasible" if first[i] else "weak")
+    return out, exits
+
+
+def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
+           progress: Progress | None, timing: dict[str, float]) -> list[Outcome]:
+    total = len(cells)
+    report = (lambda k: progress(k, total)) if progress is not None else None
+    if pool.jobs > 1 and total >= PARALLEL_MIN_CELLS:
+        pool.used = True
+        return pool.solve(cells, params, ids, progress=report, timing=timing)
+    return solve_cells(cells, params, ids, progress=report, timing=timing)
 
 
 def _table(mission: Mission, dec: Decomposition, routing: Routing,

@@ -9,6 +9,7 @@ re-enters the clearance band once clear of it (lp.md: tolerance 1e-6 m).
 """
 from __future__ import annotations
 
+import copy
 import math
 import random
 from collections.abc import Callable, Sequence
@@ -25,6 +26,7 @@ from .mission import Mission, Point, Polygon
 
 #: Judge tolerance (m): lp.md.
 WALL_TOL_M = 1e-6
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,12 +153,44 @@ class SimOptions:
     laps: int = 1
 
 
+@dataclass(frozen=True, slots=True)
+class _Prepared:
+    """What every run on one table and world shares (built once, not once per start)."""
+
+    controller: Controller
+    visible: tuple[tuple[tuple[int, float, float], ...], ...]  # per cell: (id, east, north)
+    free: shapely.Geometry
+    walls: shapely.Geometry
+
+
+_last: tuple[GainTable, World, float, float, _Prepared] | None = None
+
+
+def _prepared(table: GainTable, world: World, options: SimOptions) -> _Prepared:
+    """The shared parts for this table, world and options; the last ones are kept (by identity:
+    ``simulate_many`` and ``lpmav sim`` call ``simulate`` once per start with the same objects)."""
+    global _last
+    if (_last is not None and _last[0] is table and _last[1] is world
+            and _last[2] == options.period_s and _last[3] == options.goal_tolerance_m):
+        return _last[4]
+    ctl = Controller(table, options.period_s, goal_tolerance_m=options.goal_tolerance_m)
+    L = world.landmarks
+    visible = tuple(tuple((i, L[i][0], L[i][1]) for i in ids) for ids in _visibility(table))
+    free = free_space(world)
+    prep = _Prepared(ctl, visible, free, free.boundary)
+    _last = (table, world, options.period_s, options.goal_tolerance_m, prep)
+    return prep
+
+
 def simulate(table: GainTable, world: World, start: Point, options: SimOptions = SimOptions(),
              *, record: bool = False) -> Run:
     """Fly one start to the end and judge it."""
-    ctl = Controller(table, options.period_s, goal_tolerance_m=options.goal_tolerance_m)
+    prep = _prepared(table, world, options)
+    ctl = copy.copy(prep.controller)  # its own current cell; the prepared cells are shared
+    ctl.reset()
     rng = random.Random(options.seed)
-    visible = _visibility(table)
+    uniform, sigma = rng.random, options.noise_m
+    visible = prep.visible
     polys = world.cells
     dt = options.period_s
     p = [float(start[0]), float(start[1])]
@@ -169,9 +203,20 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
     outcome, t_goal = "timeout", None
     steps = int(round(options.t_max_s / dt))
     for k in range(1, steps + 1):
-        ids = visible[true_cell] if true_cell is not None else ()
-        fixes = {i: (world.landmarks[i][0] - p[0] + _noise(rng, options.noise_m),
-                     world.landmarks[i][1] - p[1] + _noise(rng, options.noise_m)) for i in ids}
+        seen = visible[true_cell] if true_cell is not None else ()
+        px, py = p
+        if sigma > 0:
+            # noise east then north per landmark, in id order: the pair of normal draws that
+            # two rng.gauss(0, sigma) calls give (CPython's Box-Muller: cos, then the sin it
+            # keeps), inlined: a noisy simulation runs twice as fast
+            fixes = {}
+            for i, x, y in seen:
+                x2pi = uniform() * _TWO_PI
+                g2rad = math.sqrt(-2.0 * math.log(1.0 - uniform()))
+                fixes[i] = (x - px + (0.0 + math.cos(x2pi) * g2rad * sigma),
+                            y - py + (0.0 + math.sin(x2pi) * g2rad * sigma))
+        else:
+            fixes = {i: (x - px + 0.0, y - py + 0.0) for i, x, y in seen}
         cmd = ctl.step(fixes, (v[0], v[1]) if table.order == 2 else None)
         if record:
             commands.append(cmd)
@@ -206,8 +251,8 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
             outcome, t_goal = "lap", t
             break
     P = np.asarray(ps)
-    verdict, min_clear = judge(world, P, table.params.clearance, order=table.order,
-                               accel_max=table.params.u_max, period_s=dt)
+    verdict, min_clear = _judge(prep.free, prep.walls, P, table.params.clearance,
+                                order=table.order, accel_max=table.params.u_max, period_s=dt)
     if verdict is not None:
         outcome = verdict
     return Run(start=(float(start[0]), float(start[1])), t=np.asarray(ts), p=P,
@@ -251,7 +296,8 @@ class _LapCounter:
 
 def _visibility(table: GainTable) -> list[tuple[int, ...]]:
     """Landmarks a camera sees from each cell: its own and its neighbours'."""
-    own = [set(c.landmark_ids) | set(_vertex_ids(table, c.id)) for c in table.cells]
+    index = {p: i for i, p in enumerate(table.landmarks)}
+    own = [set(c.landmark_ids) | {index[v] for v in c.vertices} for c in table.cells]
     out = []
     for c in table.cells:
         ids = set(own[c.id])
@@ -259,11 +305,6 @@ def _visibility(table: GainTable) -> list[tuple[int, ...]]:
             ids |= own[n]
         out.append(tuple(sorted(ids)))
     return out
-
-
-def _vertex_ids(table: GainTable, cell: int) -> list[int]:
-    index = {p: i for i, p in enumerate(table.landmarks)}
-    return [index[v] for v in table.cells[cell].vertices]
 
 
 def _inside(poly: Polygon, p: Sequence[float], eps: float = 1e-9) -> bool:
@@ -290,10 +331,6 @@ def _true_cell(polys: tuple[Polygon, ...], p: Sequence[float], last: int | None,
     return None
 
 
-def _noise(rng: random.Random, sigma: float) -> float:
-    return rng.gauss(0.0, sigma) if sigma > 0 else 0.0
-
-
 def judge(world: World, p: np.ndarray, clearance: float, *, order: int = 1,
           accel_max: float = 0.0, period_s: float = 0.05) -> tuple[str | None, float]:
     """Check a trajectory against the world's walls. Returns (failure or None, min clearance m).
@@ -302,7 +339,25 @@ def judge(world: World, p: np.ndarray, clearance: float, *, order: int = 1,
     ``accel_max * period_s^2 / 8`` of it, which is added to the tolerance of the chord test.
     """
     free = free_space(world)
-    walls = free.boundary
+    return _judge(free, free.boundary, p, clearance, order=order, accel_max=accel_max,
+                  period_s=period_s)
+
+
+_buffers: dict[tuple[int, float], tuple[shapely.Geometry, shapely.Geometry]] = {}
+
+
+def _buffered(free: shapely.Geometry, distance: float) -> shapely.Geometry:
+    """``free.buffer(distance)``, kept for the free space of the last runs (one per start)."""
+    key = (id(free), distance)
+    if key not in _buffers or _buffers[key][0] is not free:
+        if len(_buffers) > 8:
+            _buffers.clear()
+        _buffers[key] = (free, free.buffer(distance))
+    return _buffers[key][1]
+
+
+def _judge(free: shapely.Geometry, walls: shapely.Geometry, p: np.ndarray, clearance: float, *,
+           order: int, accel_max: float, period_s: float) -> tuple[str | None, float]:
     d = shapely.distance(walls, shapely.points(p))
     inside = shapely.contains_xy(free, p[:, 0], p[:, 1]) | (d <= WALL_TOL_M)
     sag = accel_max * period_s ** 2 / 8 if order == 2 else 0.0
@@ -313,7 +368,7 @@ def judge(world: World, p: np.ndarray, clearance: float, *, order: int = 1,
     seg_d = np.full(len(seg_len), np.inf)
     if near.size:
         segs = shapely.linestrings(np.stack([p[near], p[near + 1]], axis=1))
-        covered = shapely.covered_by(segs, free.buffer(WALL_TOL_M + sag))
+        covered = shapely.covered_by(segs, _buffered(free, WALL_TOL_M + sag))
         if not covered.all():
             return "crossed a wall", 0.0
         seg_d[near] = shapely.distance(walls, segs) - sag

@@ -16,9 +16,9 @@ from types import FrameType
 from typing import NoReturn
 
 from . import fixes as fx
-from .faults import Faults, PilotSwitch, Window
+from .faults import Faults, Hide, Outlier, PilotSwitch, Reboot, Window
 from .flavor import FLAVORS
-from .link import Link, LinkError, LinkFaults, check_address
+from .link import Link, LinkError, LinkFaults, check_address, read_key
 from .runner import Config, Mock
 from .world import World, WorldError, cell_of, centroid, load_world
 
@@ -27,14 +27,20 @@ Frames: the mock's local NED frame is its world's mission frame (north = y, east
 -altitude). Vehicle rates and timeouts run on vehicle time (--speedup); --latency and --loss act on
 the network, on the wall clock. Fixes: one LANDING_TARGET per landmark of the cell the vehicle is in
 and of its neighbouring cells (or within --range), --fix-rate times a second, above --fix-min-alt.
-Test faults (all off by default): --fix-blackout, --link-cut and --pilot-mode are timed in vehicle
-seconds since takeoff (the first moment the armed vehicle leaves the floor); --deny-arm refuses
-every arming request as the flavor refuses a failed pre-arm check.
+Test faults (all off by default): --fix-blackout, --link-cut, --pilot-mode, --reboot and the
+window of --hide-landmarks are timed in vehicle seconds since takeoff (the first moment the armed
+vehicle leaves the floor); --deny-arm refuses every arming request as the flavor refuses a failed
+pre-arm check. --reorder and --duplicate act on packets, on the wall clock, as --loss does.
+Signing: --signing-key FILE (64 hex digits, or a passphrase hashed with SHA-256 as MAVProxy's
+"signing setup") signs everything sent and refuses what arrives unsigned or wrongly signed; the
+refused counts are printed on exit.
 
 example:
   python -m sitl_mock world.yaml --link udpout:127.0.0.1:14550 --flavor px4 --speedup 2 \\
       --noise 0.02 --truth truth.csv --seed 1
   python -m sitl_mock world.yaml --speedup 2 --fix-blackout 3,4 --pilot-mode 12,LOITER
+  python -m sitl_mock world.yaml --reorder 0.2 --duplicate 0.1 --reboot 6 --outlier 9,1.5
+  python -m sitl_mock world.yaml --hide-landmarks 18@2,4 --signing-key fleet.key
 """
 
 
@@ -73,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="packet loss probability, each direction (default 0)")
     p.add_argument("--latency", type=_nonnegative, default=0.0, metavar="MS",
                    help="one-way link latency, wall-clock ms, each direction (default 0)")
+    p.add_argument("--reorder", type=_reorder, default=(0.0, 0.03), metavar="P[,MS]",
+                   help="hold a packet back MS more wall-clock ms (default 30) with probability "
+                        "P, so later ones overtake it; each direction (default 0)")
+    p.add_argument("--duplicate", type=_probability, default=0.0, metavar="P",
+                   help="deliver a packet twice with probability P, each direction (default 0)")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing with the key in FILE (64 hex digits or a passphrase)")
     p.add_argument("--truth", type=Path, metavar="TRUTH.csv",
                    help="write the true state at every physics step")
     p.add_argument("--seed", type=int, metavar="N", help="seed fix noise, dropout and loss")
@@ -101,6 +114,9 @@ def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
                    help="estimator ready (arming allowed) S s of vehicle time after start "
                         "(default 4)")
     p.add_argument("--sysid", type=_sysid, default=1, metavar="N", help="system id (default 1)")
+    p.add_argument("--fix-compid", type=_compid, metavar="N",
+                   help="send LANDING_TARGET as component N of the system, as a companion "
+                        "camera would (default: the autopilot, component 1)")
     p.add_argument("--duration", type=_positive, metavar="S",
                    help="exit after S wall-clock seconds")
     p.add_argument("--debug", action="store_true", help="show a traceback on internal errors")
@@ -117,6 +133,15 @@ def _add_fault_options(p: argparse.ArgumentParser) -> None:
                    help="at T the pilot flips the RC mode switch to MODE (STATUSTEXT and "
                         "heartbeat, no COMMAND_ACK), e.g. LOITER (ArduPilot), POSCTL or HOLD "
                         "(PX4)")
+    g.add_argument("--reboot", type=_reboot, metavar="T[,BOOT_S]",
+                   help="at T the autopilot resets: motors off, silent for BOOT_S (default 2), "
+                        "then a fresh autopilot, disarmed, time since boot from 0")
+    g.add_argument("--hide-landmarks", type=_hide, metavar="IDS[@T,DUR]",
+                   help="send no fixes of these landmarks (e.g. 5:6), always or during "
+                        "[T, T+DUR)")
+    g.add_argument("--outlier", type=_outlier, metavar="ID,JUMP_M[,P]",
+                   help="fixes of landmark ID jump JUMP_M metres in a random direction with "
+                        "probability P (default 0.3)")
     g.add_argument("--deny-arm", action="store_true",
                    help="refuse every arming request with the flavor's pre-arm failure "
                         "(ArduPilot: PreArm: Hardware safety switch; PX4: Preflight Fail: "
@@ -143,12 +168,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     _warn_landmarks(world)
     try:
+        key = read_key(args.signing_key) if args.signing_key is not None else None
+    except LinkError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+    try:
         link = Link(config.link, sysid=config.sysid, compid=config.compid, faults=config.faults,
-                    seed=config.seed)
+                    seed=config.seed, signing_key=key)
     except LinkError as e:
         sys.stderr.write(f"error: {e}\n")
         return 1
-    return _run(world, config, link, start, debug=args.debug)
+    del key
+    status = _run(world, config, link, start, debug=args.debug)
+    if link.refused:
+        sys.stderr.write("sitl_mock: refused " + ", ".join(
+            f"{n} {why}" for why, n in sorted(link.refused.items())) + "\n")
+    return status
 
 
 def _run(world: World, config: Config, link: Link, start: tuple[float, float], *,
@@ -184,11 +219,16 @@ def _config(args: argparse.Namespace, start: tuple[float, float]) -> Config:
                        latency_s=args.fix_latency / 1000.0)
     return Config(link=args.link, flavor=args.flavor, start=start, yaw_deg=args.yaw,
                   speedup=args.speedup, fix=fix,
-                  faults=LinkFaults(loss=args.loss, latency_s=args.latency / 1000.0),
+                  faults=LinkFaults(loss=args.loss, latency_s=args.latency / 1000.0,
+                                    reorder=args.reorder[0], reorder_s=args.reorder[1],
+                                    duplicate=args.duplicate),
                   hooks=Faults(fix_blackout=args.fix_blackout, link_cut=args.link_cut,
-                               pilot_mode=args.pilot_mode, deny_arm=args.deny_arm),
+                               pilot_mode=args.pilot_mode, deny_arm=args.deny_arm,
+                               reboot=args.reboot, hide=args.hide_landmarks,
+                               outlier=args.outlier),
                   truth=args.truth, seed=args.seed, sysid=args.sysid,
-                  ready_after_s=args.ready_after, duration_wall_s=args.duration)
+                  ready_after_s=args.ready_after, duration_wall_s=args.duration,
+                  fix_compid=args.fix_compid)
 
 
 def _start(world: World, given: tuple[float, float] | None, source: str) -> tuple[float, float]:
@@ -232,6 +272,42 @@ def _pilot_switch(text: str) -> PilotSwitch:
     if not mode.strip():
         raise argparse.ArgumentTypeError(f"expected T,MODE (e.g. 10,LOITER), got {text!r}")
     return PilotSwitch(_nonnegative(at), mode.strip())
+
+
+def _reorder(text: str) -> tuple[float, float]:
+    p, _, ms = text.partition(",")
+    return _probability(p), (_positive(ms) if ms else 30.0) / 1000.0
+
+
+def _reboot(text: str) -> Reboot:
+    at, _, boot = text.partition(",")
+    return Reboot(_nonnegative(at), _positive(boot) if boot else 2.0)
+
+
+def _ids(text: str) -> frozenset[int]:
+    parts = text.split(":")
+    if not all(p.isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"expected landmark ids separated by ':', got {text!r}")
+    return frozenset(int(p) for p in parts)
+
+
+def _hide(text: str) -> Hide:
+    ids, _, window = text.partition("@")
+    return Hide(_ids(ids), _window(window) if window else None)
+
+
+def _outlier(text: str) -> Outlier:
+    parts = text.split(",")
+    if len(parts) not in (2, 3) or not parts[0].isdigit():
+        raise argparse.ArgumentTypeError(f"expected ID,JUMP_M[,P], got {text!r}")
+    return Outlier(int(parts[0]), _positive(parts[1]),
+                   _probability(parts[2]) if len(parts) == 3 else 0.3)
+
+
+def _compid(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= 255:
+        raise argparse.ArgumentTypeError(f"expected a component id from 1 to 255, got {text!r}")
+    return int(text)
 
 
 def _finite(x: float) -> bool:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Literal
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -73,9 +73,12 @@ class Autopilot:
 
     def __init__(self, world: World, *, home: tuple[float, float], sysid: int = 1,
                  compid: int = mavlink.MAV_COMP_ID_AUTOPILOT1, ready_after_s: float = 4.0,
-                 deny_arm: bool = False) -> None:
+                 deny_arm: bool = False, boot_t: float = 0.0) -> None:
         self.world, self.home, self.sysid, self.compid = world, home, sysid, compid
-        self.ready_after_s = ready_after_s
+        # vehicle time at which this autopilot booted: time_boot_ms counts from it, and the
+        # estimator is ready ready_after_s later (a reboot makes a new Autopilot)
+        self.boot_t = boot_t
+        self.ready_after_s = boot_t + ready_after_s
         self.deny_arm = deny_arm  # test hook (faults.py): every arming request fails a check
         self.ready = ready_after_s <= 0
         self.armed = False
@@ -407,7 +410,9 @@ class Autopilot:
         return mavlink.MAV_RESULT_ACCEPTED, [self.build(msg_id, state)]
 
     def build(self, msg_id: int, state: State) -> Any:
-        """The message ``msg_id`` describing the vehicle now."""
+        """The message ``msg_id`` describing the vehicle now (times since this boot)."""
+        if self.boot_t:
+            state = replace(state, t=state.t - self.boot_t)
         if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return self.heartbeat()
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:

@@ -15,6 +15,17 @@ can place it "mid-flight" without knowing how long the companion computer takes 
 - ``deny_arm`` (``--deny-arm``): every arming request is refused the way the flavor refuses a
   failed pre-arm check (ArduPilot: FAILED, "PreArm: Hardware safety switch"; PX4: TEMPORARILY
   REJECTED, "Preflight Fail: Press safety button first"), forced ones too.
+- ``reboot`` (``--reboot T[,BOOT_S]``): at ``T`` the flight controller resets, as a brown-out or
+  a watchdog does: the motors stop at once (the vehicle falls), nothing is sent or heard for
+  ``BOOT_S`` (default 2 s), then a fresh autopilot talks: heartbeat sequence and time since boot
+  from 0, disarmed, in the flavor's initial mode, default stream rates, estimator not ready for
+  ``--ready-after`` seconds. The local frame is kept (an indoor positioning system's).
+- ``hide`` (``--hide-landmarks IDS[@T,DUR]``): those landmarks send no fixes (always, or during
+  ``[T, T+DUR)``), as markers covered or out of the camera's view: a cell with only some of its
+  landmarks' fixes.
+- ``outlier`` (``--outlier ID,JUMP_M[,P]``): each fix of landmark ``ID`` is, with probability
+  ``P`` (default 0.3), displaced by ``JUMP_M`` metres in a random direction (a misdetection or a
+  reflection); seeded, drawn apart from the noise so the other fixes are unchanged.
 """
 from __future__ import annotations
 
@@ -46,6 +57,31 @@ class PilotSwitch:
 
 
 @dataclass(frozen=True, slots=True)
+class Reboot:
+    """The autopilot resets at ``at_s`` since takeoff and is silent for ``boot_s`` (vehicle s)."""
+
+    at_s: float
+    boot_s: float = 2.0
+
+
+@dataclass(frozen=True, slots=True)
+class Hide:
+    """Landmarks whose fixes are withheld, during ``window`` (None: the whole run)."""
+
+    landmarks: frozenset[int]
+    window: Window | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Outlier:
+    """Fixes of ``landmark`` jump by ``jump_m`` metres with probability ``probability``."""
+
+    landmark: int
+    jump_m: float
+    probability: float = 0.3
+
+
+@dataclass(frozen=True, slots=True)
 class Faults:
     """The faults of one run (None / False: off)."""
 
@@ -53,6 +89,9 @@ class Faults:
     link_cut: Window | None = None
     pilot_mode: PilotSwitch | None = None
     deny_arm: bool = False
+    reboot: Reboot | None = None
+    hide: Hide | None = None
+    outlier: Outlier | None = None
 
 
 class FaultClock:
@@ -71,6 +110,7 @@ class FaultClock:
         self.faults = faults
         self.takeoff_t: float | None = None
         self._switched = False
+        self._rebooted = False
 
     def update(self, t: float, *, airborne: bool) -> None:
         """Note vehicle time ``t`` (s since start); the first airborne ``t`` is the takeoff."""
@@ -96,6 +136,27 @@ class FaultClock:
             return None
         self._switched = True
         return switch.mode
+
+    def reboot(self, t: float) -> float | None:
+        """The boot duration (s) once, at the step where the reboot falls due; None otherwise."""
+        reboot, since = self.faults.reboot, self.since_takeoff(t)
+        if reboot is None or since is None or self._rebooted or since < reboot.at_s:
+            return None
+        self._rebooted = True
+        return reboot.boot_s
+
+    def hidden(self, t: float, landmark: int) -> bool:
+        """Whether the fixes of ``landmark`` are withheld at ``t``.
+
+        >>> clock = FaultClock(Faults(hide=Hide(frozenset({3}), Window(1.0, 2.0))))
+        >>> clock.update(0.0, airborne=True)
+        >>> clock.hidden(0.5, 3), clock.hidden(1.5, 3), clock.hidden(1.5, 4)
+        (False, True, False)
+        """
+        hide = self.faults.hide
+        if hide is None or landmark not in hide.landmarks:
+            return False
+        return hide.window is None or _inside(hide.window, self.since_takeoff(t))
 
 
 def _inside(window: Window | None, since_takeoff: float | None) -> bool:

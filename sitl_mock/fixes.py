@@ -102,8 +102,10 @@ def measure(world: World, state: State, config: FixConfig, rng: random.Random) -
     return tuple(fixes)
 
 
-def landing_target(fix: Fix) -> Any:
+def landing_target(fix: Fix, *, boot_t: float = 0.0) -> Any:
     """The ``LANDING_TARGET`` message of a fix; angles and distance agree with the offset.
+
+    ``time_usec`` is the measurement time since the autopilot booted at ``boot_t``.
 
     ``angle_x``/``angle_y`` follow ArduPilot's convention for a downward camera (AC_PrecLand:
     forward = -tan(angle_y) * down, right = tan(angle_x) * down), computed in the body frame.
@@ -117,7 +119,7 @@ def landing_target(fix: Fix) -> Any:
     distance = math.sqrt(fix.x * fix.x + fix.y * fix.y + fix.z * fix.z)
     depth = max(down, 1e-3)
     return mavlink.MAVLink_landing_target_message(
-        time_usec=round(fix.t * 1e6), target_num=fix.landmark, frame=frame,
+        time_usec=max(0, round((fix.t - boot_t) * 1e6)), target_num=fix.landmark, frame=frame,
         angle_x=math.atan2(right, depth), angle_y=math.atan2(-forward, depth), distance=distance,
         size_x=0.0, size_y=0.0, x=fix.x, y=fix.y, z=fix.z, q=(1.0, 0.0, 0.0, 0.0),
         type=mavlink.LANDING_TARGET_TYPE_VISION_FIDUCIAL, position_valid=1)

@@ -5,16 +5,18 @@ Vehicle time runs ``speedup`` times faster than the wall clock and advances in f
 the vehicle moves, the camera may measure, and a truth row is written. Received messages are handled
 between steps, against the latest state. Rates and timeouts of the vehicle are in vehicle time;
 link latency is in wall time (``link.py``). Test faults (``faults.py``) are timed on vehicle time
-since takeoff and applied here: the link cut around every receive and send, the fix blackout
-between the camera and the link, the pilot's mode switch before the autopilot's tick.
+since takeoff and applied here: the link cut around every receive and send, the fix blackout,
+hidden landmarks and outliers between the camera and the link, the pilot's mode switch before
+the autopilot's tick, and the reboot (motors off, silence, then a fresh ``Autopilot``).
 """
 from __future__ import annotations
 
 import math
+import random
 import select
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +26,7 @@ from .faults import FaultClock, Faults
 from .flavor import FLAVORS
 from .link import Link, LinkFaults
 from .truth import TruthWriter, row
-from .vehicle import Limits, State, step
+from .vehicle import IDLE, Limits, State, step
 from .world import World, cell_of, centroid, contains
 
 #: Physics steps per second of vehicle time.
@@ -53,6 +55,7 @@ class Config:
     compid: int = 1
     ready_after_s: float = 4.0
     duration_wall_s: float | None = None
+    fix_compid: int | None = None  # LANDING_TARGET from this component (None: the autopilot)
 
 
 def limits_for(world: World) -> Limits:
@@ -69,16 +72,22 @@ class Mock:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.world, self.config, self.link, self.clock = world, config, link, clock
         start = config.start if config.start is not None else centroid(world.cells[0])
-        self.autopilot: Autopilot = FLAVORS[config.flavor](
-            world, home=start, sysid=config.sysid, compid=config.compid,
-            ready_after_s=config.ready_after_s, deny_arm=config.hooks.deny_arm)
+        self.autopilot: Autopilot = self._boot(start, 0.0)
+        self.booting_until: float | None = None  # a reboot in progress: silent until then
         self.fault_clock = FaultClock(config.hooks)
+        self._outlier_rng = random.Random(None if config.seed is None else config.seed + 2203)
         self.limits = limits_for(world)
         self.camera = fx.Camera(world, config.fix, seed=config.seed)
         self.state = State(east=start[0], north=start[1], yaw_rad=math.radians(config.yaw_deg))
         self.truth = TruthWriter(config.truth, clock=clock) if config.truth else None
         self.dt = 1.0 / PHYSICS_HZ
         self._cell: int | None = cell_of(world, start)
+
+    def _boot(self, home: tuple[float, float], t: float) -> Autopilot:
+        return FLAVORS[self.config.flavor](
+            self.world, home=home, sysid=self.config.sysid, compid=self.config.compid,
+            ready_after_s=self.config.ready_after_s, deny_arm=self.config.hooks.deny_arm,
+            boot_t=t)
 
     def run(self, should_stop: Callable[[], bool]) -> None:
         """Loop until ``should_stop()`` or the configured duration; always closes the truth file."""
@@ -103,7 +112,8 @@ class Mock:
     def _turn(self, now: float, vehicle_t: float) -> None:
         self.link.cut = self.fault_clock.link_cut(self.state.t)
         for msg in self.link.receive(now):
-            self._send_all(self.autopilot.handle(msg, self.state), now)
+            if self.booting_until is None:  # a booting autopilot hears nothing
+                self._send_all(self.autopilot.handle(msg, self.state), now)
         steps = 0
         while self.state.t + self.dt <= vehicle_t + 1e-9 and steps < _MAX_CATCH_UP:
             self._physics_step(now)
@@ -112,18 +122,51 @@ class Mock:
 
     def _physics_step(self, now: float) -> None:
         self.link.cut = self.fault_clock.link_cut(self.state.t)
-        self._send_all(self._pilot(), now)
-        target, out = self.autopilot.tick(self.state)
-        self._send_all(out, now)
-        self.state = step(self.state, target, self.limits, self.dt)
-        self.fault_clock.update(self.state.t,
-                                airborne=self.autopilot.armed and not self.state.on_ground)
-        fixes = self.camera.update(self.state)   # measured even in a blackout: same noise draws
-        if not self.fault_clock.blackout(self.state.t):
-            self._send_all([fx.landing_target(f) for f in fixes], now)
+        if self._rebooting(now):
+            self.state = step(self.state, IDLE, self.limits, self.dt)  # no motors: it falls
+            self.camera.update(self.state)
+        else:
+            self._send_all(self._pilot(), now)
+            target, out = self.autopilot.tick(self.state)
+            self._send_all(out, now)
+            self.state = step(self.state, target, self.limits, self.dt)
+            self.fault_clock.update(self.state.t,
+                                    airborne=self.autopilot.armed and not self.state.on_ground)
+            fixes = self.camera.update(self.state)  # measured even in a blackout: same draws
+            if not self.fault_clock.blackout(self.state.t):
+                self._send_fixes(fixes, now)
         if self.truth is not None:
-            self.truth.write(row(self.state, armed=self.autopilot.armed,
-                                 mode=self.autopilot.mode.name, cell=self._locate()))
+            booting = self.booting_until is not None
+            self.truth.write(row(self.state, armed=self.autopilot.armed and not booting,
+                                 mode="BOOTING" if booting else self.autopilot.mode.name,
+                                 cell=self._locate()))
+
+    def _rebooting(self, now: float) -> bool:
+        """Start a due reboot; True while the autopilot is booting (then a fresh one talks)."""
+        boot_s = self.fault_clock.reboot(self.state.t)
+        if boot_s is not None:
+            self.booting_until = self.state.t + boot_s
+            self.link.restart()
+        if self.booting_until is None:
+            return False
+        if self.state.t + 1e-9 < self.booting_until:
+            return True
+        self.autopilot = self._boot((self.state.east, self.state.north), self.state.t)
+        self.booting_until = None
+        return False
+
+    def _send_fixes(self, fixes: tuple[fx.Fix, ...], now: float) -> None:
+        outlier, boot_t = self.config.hooks.outlier, self.autopilot.boot_t
+        for f in fixes:
+            if self.fault_clock.hidden(self.state.t, f.landmark):
+                continue
+            if outlier is not None and f.landmark == outlier.landmark and \
+                    self._outlier_rng.random() < outlier.probability:
+                angle = self._outlier_rng.uniform(0.0, 2.0 * math.pi)
+                f = replace(f, x=f.x + outlier.jump_m * math.cos(angle),
+                            y=f.y + outlier.jump_m * math.sin(angle))
+            self.link.send(fx.landing_target(f, boot_t=boot_t), now,
+                           component=self.config.fix_compid)
 
     def _pilot(self) -> list[Any]:
         name = self.fault_clock.pilot_switch(self.state.t)

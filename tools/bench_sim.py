@@ -1,0 +1,67 @@
+"""Benchmark of the simulator: vehicle-seconds simulated per wall second, 1,000 starts per table.
+
+    python tools/bench_sim.py                              # the shipped tables, noise 0 and 2 cm
+    python tools/bench_sim.py --starts 1000 --repeat 3 --json sim.json
+
+What ``lpmav sim GAINS --starts 1000 [--noise M]`` does, timed around ``sim.simulate_many`` (the
+starts are drawn first, untimed): every run flies until it reaches the goal (or laps the patrol),
+leaves the free space or times out, and is judged against the world's walls.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from lpmav import gains, sim
+
+ROOT = Path(__file__).resolve().parent.parent
+TABLES = ("building.gains.json", "office.gains.json", "patrol.gains.json")
+
+
+def bench(path: Path, starts: int, noise_m: float, repeat: int) -> dict[str, Any]:
+    """Median vehicle-seconds per wall second over ``repeat`` runs of every start."""
+    table = gains.load(path)
+    world = sim.nominal_world(table)
+    points = sim.default_starts(world, table.params.clearance, starts, 0)
+    options = sim.SimOptions(noise_m=noise_m)
+    walls, vehicle_s = [], 0.0
+    for _ in range(repeat):
+        started = time.perf_counter()
+        runs = sim.simulate_many(table, world, points, options)
+        walls.append(time.perf_counter() - started)
+        vehicle_s = sum(len(r.t) for r in runs) * options.period_s
+        ok = sum(r.success for r in runs)
+    wall = statistics.median(walls)
+    return {"table": path.name, "starts": len(points), "noise_m": noise_m, "ok": ok,
+            "vehicle_s": vehicle_s, "wall_s": wall, "walls_s": walls,
+            "vehicle_s_per_s": vehicle_s / wall, "steps_per_s": vehicle_s / wall / options.period_s}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print its report."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("tables", nargs="*", type=Path,
+                   default=[ROOT / "missions" / name for name in TABLES])
+    p.add_argument("--starts", type=int, default=1000)
+    p.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.02])
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    rows = [bench(t, args.starts, n, args.repeat) for t in args.tables for n in args.noise]
+    print(f"{'table':<22}{'starts':>7}{'noise m':>9}{'vehicle-s':>11}{'wall s':>8}"
+          f"{'vehicle-s/s':>13}{'steps/s':>10}")
+    for r in rows:
+        print(f"{r['table']:<22}{r['starts']:>7}{r['noise_m']:>9g}{r['vehicle_s']:>11.0f}"
+              f"{r['wall_s']:>8.2f}{r['vehicle_s_per_s']:>13.0f}{r['steps_per_s']:>10.0f}")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
