@@ -710,3 +710,16 @@ def check_goal_vertex(dec: Decomposition, goal: Point, source: str) -> int:
     except ValueError:
         raise MissionError(source, "objective.goal", "the goal is not a vertex of any cell after "
                            "the goal split (internal error; please report)") from None
+
+
+def min_width(poly: Sequence[Point]) -> float:
+    """Width of a convex polygon (m): the least distance between two parallel lines enclosing it,
+    attained with one line along an edge."""
+    pts = np.asarray(poly, dtype=float)
+    edges = np.roll(pts, -1, axis=0) - pts
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    keep = lengths > 0
+    normals = np.stack([edges[keep, 1], -edges[keep, 0]], axis=1) / lengths[keep, None]
+    offsets = np.einsum("ek,vk->ev", normals, pts) - np.einsum("ek,ek->e", normals,
+                                                              pts[keep])[:, None]
+    return float(np.abs(offsets).max(axis=1).min()) if len(normals) else 0.0

@@ -26,6 +26,9 @@ _STATUS = {
 _INF = highspy.kHighsInf
 #: Tighter than HiGHS's 1e-7 default, so optima agree to ~1e-9 across implementations.
 FEASIBILITY_TOL = 1e-9
+#: Iteration bounds of one run, far above what a cell's LP needs (see ``_highs``).
+SIMPLEX_ITERATIONS = 20_000
+IPM_ITERATIONS = 500
 
 
 @dataclass(slots=True)
@@ -139,6 +142,10 @@ def _highs() -> highspy.Highs:
         # keep every coefficient: landmark coordinates of 1e-9 m must not vanish from some rows
         # and stay in others (HiGHS drops entries below 1e-9 by default)
         _solver.setOptionValue("small_matrix_value", 1e-12)
+        # a cell's LP takes tens of iterations; a sliver can make simplex or IPM wander for
+        # ever: these bound every run (per run, deterministic; HiGHS's time_limit is cumulative)
+        _solver.setOptionValue("simplex_iteration_limit", SIMPLEX_ITERATIONS)
+        _solver.setOptionValue("ipm_iteration_limit", IPM_ITERATIONS)
     return _solver
 
 

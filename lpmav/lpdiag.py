@@ -47,10 +47,14 @@ def _diagnose_clf(cell: CellSpec, params: LpParams, depth: float) -> str:
         if best is None or best <= 0:
             return (f"progress (CLF): no exit rate c_v[0] > 0 works for this cell (depth "
                     f"{depth:.2f} m); split it or change its exit")
-        return (f"progress (CLF): c_v[0] = {cv0:g} is too fast for this cell (depth {depth:.2f} m, "
-                f"max_speed {params.u_max:g} m/s); at most c_v[0] = {_floor3(best)} is feasible; "
-                f"or split this cell: depth {depth:.2f} m > max_speed/c_v[0] = "
-                f"{params.u_max / cv0:.2f} m (set map.max_cell_size)")
+        text = (f"progress (CLF): c_v[0] = {cv0:g} is too fast for this cell (depth {depth:.2f} m, "
+                f"max_speed {params.u_max:g} m/s); at most c_v[0] = {_floor3(best)} is feasible")
+        if cv0 * depth > params.u_max:
+            return text + (f"; or split this cell: depth {depth:.2f} m > max_speed/c_v[0] = "
+                           f"{params.u_max / cv0:.2f} m (set map.max_cell_size)")
+        # shallow enough, yet the barriers leave too little speed toward the exit (a sliver,
+        # or an exit face at a sharp angle to the walls)
+        return text + "; or change the cell's shape or its exit (its walls leave it too slow)"
     assert params.v_max is not None
     need = params.c_v[1] * params.v_max + cv0 * depth
     text = (f"progress (CLF): order 2 needs about max_accel >= c_v[1]*max_speed + c_v[0]*depth = "

@@ -11,7 +11,7 @@ from . import __version__
 from .errors import CellInfeasible, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
-from .geometry import Decomposition, decompose, diameter
+from .geometry import Decomposition, decompose, diameter, min_width
 from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, Outcome, solve_cells
 from .parallel import Pool
 from .mission import Goal, Mission
@@ -22,6 +22,8 @@ Progress = Callable[[int, int], None]
 #: A face exit whose S_l is above -WEAK_PROGRESS * u_max makes no real progress (the paper's
 #: finite exit time needs S_l < 0): the planner then tries the cell's other loop-free exits.
 WEAK_PROGRESS = 0.02
+#: A cell this many times longer than wide, which HiGHS cannot solve, is called a sliver.
+SLIVER_ASPECT = 100.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,12 +168,13 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
     """Every cell's LP for its routed exit; a cell whose exit is infeasible or weak tries its
     other loop-free exits, best route first, in rounds of one more exit per cell.
 
-    Raises the SolverError of the lowest cell that has one (a failed solve or certificate).
+    A cell HiGHS cannot solve reliably (an undecided status, or gains that fail their
+    certificate) on any exit is reported like an infeasible one, with its shape: in practice
+    it is a sliver (see ``_unsolvable``).
     """
     n = len(specs)
     best: list[tuple[CellSolution, Exit] | None] = [None] * n
     first: list[CellInfeasible | None] = [None] * n
-    errors: dict[int, SolverError] = {}
     others: dict[int, list[FaceExit]] = {}
     todo: list[tuple[int, Exit]] = [(i, routing.exits[i]) for i in range(n)]
     for round_ in range(n + 1):
@@ -184,17 +187,15 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
         outcomes = _solve(cells, params, ids, pool, progress if round_ == 0 else None, timing)
         again = []
         for (i, exit_), o in zip(todo, outcomes):
+            if isinstance(o, CellSolution) and o.violation > CERT_TOL:
+                o = SolverError(i, "certificate", f"gains that violate a constraint by "
+                                f"{o.violation:.3g}")
             if isinstance(o, SolverError):
-                errors[i] = o
-                continue
+                o = _unsolvable(specs[i], o)
             if isinstance(o, CellInfeasible):
                 first[i] = first[i] or o
             else:
                 assert isinstance(o, CellSolution)
-                if o.violation > CERT_TOL:
-                    errors[i] = SolverError(i, "certificate",
-                                            f"gains violate a constraint by {o.violation:.3g}")
-                    continue
                 if best[i] is None or o.S_l < best[i][0].S_l:  # type: ignore[index]
                     best[i] = (o, exit_)
                 if not isinstance(exit_, FaceExit) or o.S_l < -WEAK_PROGRESS * params.u_max:
@@ -204,8 +205,6 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
             if others[i]:
                 again.append((i, others[i].pop(0)))
         todo = again
-    if errors:
-        raise errors[min(errors)]
     out: list[CellSolution | CellInfeasible] = []
     exits = list(routing.exits)
     for i in range(n):
@@ -221,6 +220,19 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
             log.info("cell %d: exit through face %s instead (the routed exit was %s)", i,
                      getattr(found[1], "face", "?"), "infeasible" if first[i] else "weak")
     return out, exits
+
+
+def _unsolvable(cell: CellSpec, error: SolverError) -> CellInfeasible:
+    """A numerical failure, as the cell's diagnosis: what HiGHS did, the cell's shape, a remedy."""
+    width, length = min_width(cell.vertices), diameter(cell.vertices)
+    shape = f"{width:.3g} m wide and {length:.3g} m long"
+    if width > 0 and length / width > SLIVER_ASPECT:
+        return CellInfeasible(error.cell, f"numerically unsolvable (LP {error.stage}: HiGHS "
+                              f"returned {error.status}): the cell is a sliver, {shape}; widen "
+                              "that part of the free space, wall it off, or give explicit cells")
+    return CellInfeasible(error.cell, f"numerically unsolvable (LP {error.stage}: HiGHS returned "
+                          f"{error.status}; the cell is {shape}); please report it with the "
+                          "mission")
 
 
 def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,

@@ -183,8 +183,9 @@ def degenerate_polygons(draw: st.DrawFn, max_vertices: int) -> list[list[float]]
         eps = 10.0 ** -draw(st.integers(3, 15))
         return [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [eps, 10.0], [0.0, 10.0]]
     if kind == "spike":
-        # longer or thinner spikes hit the planner's known failures (test_known_planner_failures)
-        half, far = draw(st.sampled_from([0.01, 0.1, 1.0])), draw(st.floats(11.0, 20.0))
+        # a spike: a corridor narrowing to a point, up to 2 mm wide and 1 km long
+        half = draw(st.sampled_from([0.001, 0.01, 0.1, 1.0]))
+        far = draw(st.sampled_from([11.0, 20.0, 110.0, 1010.0]))
         return [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [5.0 + half, 10.0], [5.0, far],
                 [5.0 - half, 10.0], [0.0, 10.0]]
     if kind == "reversed":
@@ -308,25 +309,19 @@ def _corridor(length: float, width: float) -> dict[str, Any]:
     return data
 
 
-_PLANNER = "lp.py/highs.py: long thin cells break HiGHS; reported"
-
-
 @pytest.mark.parametrize("data", [
-    pytest.param(_spike(0.001, 20.0), id="spike-2mm-10m",
-                 marks=pytest.mark.xfail(reason=_PLANNER + " (HiGHS Unknown, exit 1)")),
-    pytest.param(_spike(1.0, 1010.0), id="spike-2m-1km",
-                 marks=pytest.mark.xfail(reason=_PLANNER + " (certificate violated, exit 1)")),
-    pytest.param(_spike(0.1, 110.0), id="spike-20cm-100m",
-                 marks=pytest.mark.xfail(reason=_PLANNER + " (HiGHS Unknown, exit 1)")),
-    pytest.param(_corridor(100.0, 0.01), id="corridor-100m-1cm",
-                 marks=pytest.mark.xfail(run=False, reason=_PLANNER + " (HiGHS never returns)")),
-    pytest.param(_spike(0.1, 1010.0), id="spike-20cm-1km",
-                 marks=pytest.mark.xfail(run=False, reason=_PLANNER + " (HiGHS never returns)")),
+    pytest.param(_spike(0.001, 20.0), id="spike-2mm-10m"),
+    pytest.param(_spike(1.0, 1010.0), id="spike-2m-1km"),
+    pytest.param(_spike(0.1, 110.0), id="spike-20cm-100m"),
+    pytest.param(_corridor(100.0, 0.01), id="corridor-100m-1cm"),
+    pytest.param(_spike(0.1, 1010.0), id="spike-20cm-1km"),
 ])
-def test_known_planner_failures(data: dict[str, Any]) -> None:
-    """Planner failures the fuzzer found (the planner's, not the reader's): when they are fixed
-    these pass (xfail is strict) and the spike strategy above can grow."""
-    check_plan(data)
+def test_slivers_plan_or_are_diagnosed(data: dict[str, Any]) -> None:
+    """Slivers the fuzzer found once broke HiGHS (an undecided status, a hang, gains failing their
+    certificate): now each plans, or exits 3 naming every unsolvable cell as a sliver, in bounded
+    time."""
+    status = check_plan(data)
+    assert status in (0, 3)
 
 
 _ALIAS_BOMB = """\
