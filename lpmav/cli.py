@@ -408,9 +408,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - started
     ok = [r for r in runs if r.success]
     times = [r.time_to_goal_s for r in ok if r.time_to_goal_s is not None]
-    what = "goal" if world.goal is not None else "lap"
-    print(f"{table.mission} in world {world.name}: {len(runs)} starts, {len(ok)} reached the "
-          f"{what}" + (f", median time {statistics.median(times):.1f} s" if times else "")
+    what = "reached the goal" if world.goal is not None else "completed a lap"
+    print(f"{table.mission} in world {world.name}: {len(runs)} starts, {len(ok)} {what}"
+          + (f", median time {statistics.median(times):.1f} s" if times else "")
           + f", min wall clearance {min(r.min_clearance_m for r in runs):.3f} m "
           f"(clearance {table.params.clearance:g} m); {sum(len(r.t) for r in runs) * options.period_s:.0f}"
           f" vehicle-s in {elapsed:.1f} s")

@@ -285,7 +285,8 @@ def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
 def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
                    free: ShPolygon) -> set[tuple[int, int]]:
     """Wall vertices whose spur or offset edge leaves the free space or meets another's."""
-    segs, owner = [], []
+    segs: list[tuple[Point, Point]] = []
+    owner: list[tuple[tuple[int, int], ...]] = []
     for i, (ring, off) in enumerate(zip(rings, offsets)):
         n = len(ring)
         for k in range(n):
@@ -376,7 +377,7 @@ def _wall_pieces(coords: list[Point], step: float, cuts: set[Point],
                  tol: float) -> list[tuple[Point, Point]]:
     """The edges of a closed ring, cut at the points of ``cuts`` on them, then into pieces of at
     most ``step``."""
-    pieces = []
+    pieces: list[tuple[Point, Point]] = []
     for a, b in zip(coords, coords[1:]):
         on = sorted((c for c in cuts if _on_segment(c, a, b, tol)), key=lambda c: math.dist(a, c))
         stops = [a, *on, b]
@@ -561,6 +562,10 @@ def split_goal(cells: Sequence[Polygon], goal: Point, tol: float) -> list[Polygo
 
 
 def _covers(cell: Polygon, p: Point, tol: float) -> bool:
+    """p within ``tol`` of the cell; a point beyond its bounding box (plus tol) is not."""
+    xs, ys = [v[0] for v in cell], [v[1] for v in cell]
+    if not (min(xs) - tol <= p[0] <= max(xs) + tol and min(ys) - tol <= p[1] <= max(ys) + tol):
+        return False  # the box is the cheap test: a building floor has thousands of cells
     return bool(ShPolygon(cell).distance(shapely.Point(p)) <= tol)
 
 

@@ -132,7 +132,7 @@ def _highs() -> highspy.Highs:
     global _solver
     if _solver is None:
         with _quiet_stdout():  # HiGHS prints its banner from C++ before options can be set
-            _solver = highspy.Highs()
+            _solver = highspy.Highs()  # type: ignore[no-untyped-call]
         _solver.setOptionValue("output_flag", False)
         _solver.setOptionValue("primal_feasibility_tolerance", FEASIBILITY_TOL)
         _solver.setOptionValue("dual_feasibility_tolerance", FEASIBILITY_TOL)

@@ -290,7 +290,8 @@ def _exits(cells: Sequence[CellSpec], shape: _Shape, N: np.ndarray,
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a[..., :] . b[..., :]`` per leading index, computed as numpy computes ``a @ b`` for one
     pair of vectors (BLAS), so that a batch gives exactly the numbers one cell gives."""
-    return np.matmul(a[..., None, :], b[..., :, None])[..., 0, 0]
+    out: np.ndarray = np.matmul(a[..., None, :], b[..., :, None])[..., 0, 0]
+    return out
 
 
 def robust_constraints(cell: CellSpec, params: LpParams, *, vary: str | None = None) -> Robust:
@@ -313,7 +314,8 @@ def state_polytope(cell: CellSpec, params: LpParams) -> tuple[np.ndarray, np.nda
 
 def state_vertices(cell: CellSpec, params: LpParams) -> np.ndarray:
     """Vertices of the state polytope (order 2: every cell vertex with every velocity corner)."""
-    return _state_vertices(np.asarray(cell.vertices, dtype=float)[None], params)[0]
+    out: np.ndarray = _state_vertices(np.asarray(cell.vertices, dtype=float)[None], params)[0]
+    return out
 
 
 def _state_vertices(V: np.ndarray, params: LpParams) -> np.ndarray:
@@ -696,7 +698,8 @@ def _constraint_values(rows: _Rows, params: LpParams, K1: np.ndarray,
     X = _state_vertices(rows.V, params)
     u = _control(rows.L, K1, K2, X)  # (B, n_vertices, 2)
     vals = rows.W @ u.transpose(0, 2, 1) + rows.G @ X.transpose(0, 2, 1) + rows.k[:, :, None]
-    return vals - rows.bound[None, :, None]
+    out: np.ndarray = vals - rows.bound[None, :, None]
+    return out
 
 
 def _control(L: np.ndarray, K1: np.ndarray, K2: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -706,7 +709,8 @@ def _control(L: np.ndarray, K1: np.ndarray, K2: np.ndarray, X: np.ndarray) -> np
     u = y @ K1.transpose(0, 2, 1)
     if K2.size:
         u = u + X[:, :, 2:] @ K2.transpose(0, 2, 1)
-    return u
+    out: np.ndarray = u
+    return out
 
 
 def constraint_values(cell: CellSpec, params: LpParams, rc: Robust, K1: np.ndarray,
@@ -720,14 +724,16 @@ def constraint_values(cell: CellSpec, params: LpParams, rc: Robust, K1: np.ndarr
                                         rc.kind.count("corner"), params.order))
     rows = replace(rows, W=rc.W[None], G=rc.G[None], k=rc.k[None], bound=rc.bound)
     K2 = K2.reshape(1, 2, 2) if K2.size else np.zeros((1, 0, 0))
-    return _constraint_values(rows, params, K1[None], K2)[0]
+    out: np.ndarray = _constraint_values(rows, params, K1[None], K2)[0]
+    return out
 
 
 def control(cell: CellSpec, K1: np.ndarray, K2: np.ndarray, X: np.ndarray) -> np.ndarray:
     """``u = K1 y + K2 v`` at states X (rows: p or (p, v)), y from the cell's map landmarks."""
     L = np.asarray(cell.landmarks, dtype=float)
     K2 = K2.reshape(1, 2, 2) if K2.size else np.zeros((1, 0, 0))
-    return _control(L[None], K1[None], K2, X[None])[0]
+    out: np.ndarray = _control(L[None], K1[None], K2, X[None])[0]
+    return out
 
 
 def certify(cell: CellSpec, params: LpParams, sol: CellSolution) -> float:

@@ -5,6 +5,7 @@ Pure: numpy in, a sentence out; only for cells that ``lpmav.lp`` found infeasibl
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -85,11 +86,11 @@ def _feasible_without_clf(cell: CellSpec, params: LpParams) -> bool:
 def _largest(cell: CellSpec, params: LpParams, vary: str) -> float | None:
     """Largest value of c_v0 or clearance keeping the cell feasible (one more LP), or None."""
     if vary == "c_v0":
-        base = params.__class__(**{**_asdict(params), "c_v": (0.0,) + params.c_v[1:]})
+        base = replace(params, c_v=(0.0,) + params.c_v[1:])
     elif vary == "c_v1":
-        base = params.__class__(**{**_asdict(params), "c_v": (1e-9, 0.0)})
+        base = replace(params, c_v=(1e-9, 0.0))
     else:
-        base = params.__class__(**{**_asdict(params), "clearance": 0.0})
+        base = replace(params, clearance=0.0)
     rc = robust_constraints(cell, base, vary=vary)
     lp, lay = build_lp(cell, base, rc, param=True)
     lp.cost[:] = 0.0
@@ -99,6 +100,3 @@ def _largest(cell: CellSpec, params: LpParams, vary: str) -> float | None:
     res = solve(lp)
     return float(res.x[lay.rho]) if res.status == "optimal" else None
 
-
-def _asdict(params: LpParams) -> dict[str, object]:
-    return {f: getattr(params, f) for f in params.__slots__}  # type: ignore[attr-defined]

@@ -32,12 +32,13 @@ class Routing:
     def alternatives(self, dec: Decomposition, cell: int) -> list[FaceExit]:
         """Other loop-free exits of a cell, best route first (none for goal and cycle cells)."""
         here = self.distance[cell]
-        if not isinstance(self.exits[cell], FaceExit) or here == 0.0:
+        current = self.exits[cell]
+        if not isinstance(current, FaceExit) or here == 0.0:
             return []
         centroids = _Centroids(dec)
         options = []
         for n, w in _edges(dec, centroids, cell):
-            if self.distance[n] < here and n != self.exits[cell].next:
+            if self.distance[n] < here and n != current.next:
                 face = face_between(dec, cell, n)
                 assert face is not None
                 options.append((self.distance[n] + w, FaceExit(face, n)))
