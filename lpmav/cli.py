@@ -363,7 +363,10 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
         print(f"certified fix-error margin at walls: min {min(walls):.3f} m (cell {worst}), "
               f"median {statistics.median(walls):.3f} m")
     if exits:
-        print(f"longest certified time to leave a cell: {max(exits):.1f} s")
+        slow = max((c for c in cells if c.margins and c.margins.exit_time_s),
+                   key=lambda c: c.margins.exit_time_s or 0.0)
+        print(f"longest certified time to leave a cell: {max(exits):.1f} s (cell {slow.id}; a "
+              f"bound: the exponential term makes the real time shorter)")
     stalled = [c.id for c in cells if c.margins and c.margins.progress_m is not None
                and c.S_l > -1e-6]
     if stalled:

@@ -79,7 +79,8 @@ class Margins:
     ``wall_m``: largest fix error (m, per landmark, any direction) under which every wall and
     corner barrier still holds over the whole cell; ``progress_m``: the same for the exit
     (Lyapunov) constraint, None in a goal cell (its slack is 0 by design); ``exit_time_s``: bound
-    on the time to leave the cell (order 1, ``depth / |S_l|``), None when not finite.
+    on the time to leave the cell (order 1: ``ln(1 + c_v0 depth / |S_l|) / c_v0``, within lp.md's
+    ``depth / |S_l|``), None when not finite.
     """
 
     wall_m: float | None
@@ -766,7 +767,10 @@ def _margins(rows: _Rows, params: LpParams, K1: np.ndarray, tight: np.ndarray,
     for b in range(B):
         exit_time = None
         if params.order == 1 and s_l[b] < 0 and shape.exit_face is not None:
-            exit_time = float(depth[b]) / -float(s_l[b])
+            # V' <= -c V + S_l (S_l < 0) from V = depth reaches 0 by ln(1 + c depth/|S_l|)/c,
+            # shorter than lp.md's depth/|S_l| (comparison lemma)
+            c = params.c_v[0]
+            exit_time = math.log1p(c * float(depth[b]) / -float(s_l[b])) / c
         out.append(Margins(wall_m=_finite(wall[b]),
                            progress_m=_finite(progress[b]) if shape.exit_face is not None
                            else None, exit_time_s=exit_time))

@@ -211,13 +211,25 @@ def test_goal_cell_is_an_equilibrium(order, data):
     assert sol.S_b[g] == pytest.approx(0.0, abs=1e-8)
 
 
-def test_exit_time_bound_is_depth_over_progress():
-    """lp.md: S_l < 0 gives exit in finite time <= depth / |S_l| (order 1)."""
+def test_exit_time_bound_holds_in_closed_loop():
+    """lp.md: S_l < 0 gives exit in finite time <= depth / |S_l| (order 1); with V' <= -c V + S_l
+    the certified bound is ln(1 + c depth/|S_l|)/c, and the closed loop from the deepest point
+    leaves the cell within it."""
     cell = CellSpec(vertices=_rectangle(4, 2), landmarks=_rectangle(4, 2), exit_face=1,
                     goal_vertex=None, wall=(True, False, True, True))
     sol = solve_cell(cell, _params())
     assert sol.S_l == pytest.approx(-(1.0 - 0.1 * 4))
-    assert sol.margins.exit_time_s == pytest.approx(4 / 0.6)
+    bound = sol.margins.exit_time_s
+    assert bound == pytest.approx(math.log1p(0.1 * 4 / 0.6) / 0.1)
+    assert bound <= 4 / 0.6
+    K1, L = np.asarray(sol.K1), np.asarray(cell.landmarks, dtype=float)
+    dt, t = 1e-3, 0.0
+    for start in ((0.0, 0.0), (0.0, 1.0), (0.0, 2.0)):  # the face opposite the exit (x = 0)
+        p, t = np.array(start), 0.0
+        while p[0] < 4.0:
+            p = p + dt * (K1 @ (L - p).reshape(-1))
+            t += dt
+            assert t <= bound + dt, f"from {start}: still inside after the bound {bound:.3f} s"
 
 
 # --- (d) slack order ------------------------------------------------------------------------
