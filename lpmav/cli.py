@@ -365,8 +365,7 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
     if exits:
         slow = max((c for c in cells if c.margins and c.margins.exit_time_s),
                    key=lambda c: c.margins.exit_time_s or 0.0)
-        print(f"longest certified time to leave a cell: {max(exits):.1f} s (cell {slow.id}; a "
-              f"bound: the exponential term makes the real time shorter)")
+        print(f"longest certified time to leave a cell: {max(exits):.1f} s (cell {slow.id})")
     stalled = [c.id for c in cells if c.margins and c.margins.progress_m is not None
                and c.S_l > -1e-6]
     if stalled:
