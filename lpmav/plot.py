@@ -25,6 +25,10 @@ from .replay import (ControlRecord, EventRecord, Flight, Point, StateRecord,  # 
 _WALL = "#222222"
 _CELL = "#9aa7b8"
 
+#: Info events marked on the floor plan (warnings and errors always are); events labelled there.
+_MARKED = ("failsafe", "done", "land", "landed", "airborne")
+_LABELLED = ("failsafe", "operator")
+
 
 def draw_cells(ax: Axes, cells: Sequence[Sequence[tuple[float, float]]], table: GainTable, *,
                ids: bool = True, arrows: bool = True, title: str = "") -> None:
@@ -145,13 +149,12 @@ def _draw_run(ax: Any, ax_v: Any, ax_d: Any, controls: Sequence[ControlRecord],
     ax.plot(xs[0], ys[0], "o", ms=3, color="#2c3e50")
     t_state = [s.t_ns for s in states]
     for e in events:
-        if e.level == "info" and (e.kind in ("cell", "status", "end", "outcome", "armed")
-                                  or (e.kind == "mode" and "->" not in e.text)):
-            continue  # routine, or the initial mode
+        if e.level == "info" and not (e.kind in _MARKED or (e.kind == "mode" and "->" in e.text)):
+            continue  # routine (cells, status, loop timing, autopilot chatter), or the initial mode
         s = states[max(0, bisect.bisect_right(t_state, e.t_ns) - 1)]
         marker, color = ("x", "#c0392b") if e.level != "info" else ("^", "#2980b9")
         ax.plot(s.position[0], s.position[1], marker, ms=7, color=color, zorder=6)
-        if not many and e.level != "info":  # label failsafes; routine events stay markers
+        if not many and e.kind in _LABELLED:  # label failsafes; other events stay markers
             ax.annotate(e.text[:32], (s.position[0], s.position[1]), fontsize=6, color=color,
                         xytext=(3, 3), textcoords="offset points")
     ts = [(s.t_ns - t0) * 1e-9 for s in states]
