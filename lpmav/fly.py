@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
@@ -26,7 +27,7 @@ from typing import Any, Literal, Protocol
 from . import frames
 from .control import Command, Controller
 from .fixgate import FixGate, GateOptions
-from .gains import GainTable, PatrolObjective
+from .gains import GainTable, GoalExit, GoalObjective, PatrolObjective
 from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mav, mode_name
 from .loopstats import LoopStats
 
@@ -65,8 +66,12 @@ class FlyOptions:
 #: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
 MAX_POSITION_M = 1.0e5
 MAX_SPEED_M_S = 100.0
+#: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
+LOOP_WINDOW_S = 10.0
 #: Time since boot that goes back by more than this (ms) is an autopilot reboot, not reordering.
 REBOOT_BACKSTEP_MS = 1000
+#: Why a LANDING_TARGET from anyone but the fix source (the autopilot, or --fix-source) is refused.
+FIX_NOT_FROM_SOURCE = "fix not from the fix source (see --fix-source)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,8 +156,10 @@ class Flight:
         self._landmarks = {i: p for i, p in enumerate(table.landmarks)}
         self._last_status = -math.inf
         self._cycle = table.objective.cycle if isinstance(table.objective, PatrolObjective) else ()
+        self._goal_id = (table.landmarks.index(table.objective.point) if isinstance(
+            table.objective, GoalObjective) and table.objective.point in table.landmarks else None)
         self.gate = FixGate(options.gate)
-        self.loop = LoopStats(self.period_s)
+        self.loop = LoopStats(self.period_s, window_s=LOOP_WINDOW_S)
         self.fix_source = options.fix_source
         self._rejects: dict[str, int] = {}  # reason -> refused since the last report
         self._rejects_reported = -math.inf
@@ -295,7 +302,7 @@ class Flight:
         period = self.period_s
         next_t = self.clock()
         lost_since: float | None = None
-        goal_since: float | None = None
+        goal = _GoalWatch(self.o.goal_hold_s, self.ctl.goal_tolerance_m, self.o.goal_speed_m_s)
         laps = _LapCounter(self._cycle)
         last_cell: int | None = None
         self.streaming = False  # from here every setpoint is the loop's own
@@ -310,11 +317,18 @@ class Flight:
             self._check_vehicle()
             fixes, ages = self._fresh_fixes(now)
             velocity = self._velocity(now)
-            cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
-            ok = cmd.status in ("ok", "goal") and (self.table.order == 1 or velocity is not None)
+            blind = self.table.order == 2 and velocity is None
+            if blind:  # no fresh velocity telemetry: the order-2 law cannot run, hover
+                cmd = Command((0.0, 0.0), None, self.ctl.cell, "stale", (0.0, 0.0), None)
+            else:
+                cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
+            ok = cmd.status in ("ok", "goal") and not blind
             sent = self._send_command(cmd) if ok else self._send_hover()
-            self._record(now, fixes, ages, velocity, cmd, sent)
-            self.loop.tick(now, now - due, self.clock() - now)
+            if not blind:  # the log's control steps are Controller.step calls (replay --check)
+                self._record(now, fixes, ages, velocity, cmd, sent)
+            if (window := self.loop.tick(now, now - due, self.clock() - now)) is not None \
+                    and self.rec is not None:
+                self.rec.event(time.time_ns(), "loop", window)
             if cmd.cell != last_cell and cmd.cell is not None:
                 self._event("cell", f"cell {cmd.cell}" + (f" (from {last_cell})"
                                                           if last_cell is not None else ""))
@@ -322,23 +336,27 @@ class Flight:
                     return f"completed {laps.laps} lap(s)"
                 last_cell = cmd.cell
             if not ok:
+                what = "velocity telemetry stale" if blind else f"fixes {cmd.status}"
                 lost_since = now if lost_since is None else lost_since
                 if now - lost_since > self.o.lost_abort_s:
-                    raise Aborted(f"fixes {'stale' if cmd.status == 'stale' else 'lost'} for "
-                                  f"{now - lost_since:.1f} s: abort")
+                    raise Aborted(f"{what} for {now - lost_since:.1f} s: abort")
                 if lost_since == now:
-                    self._event("failsafe", f"fixes {cmd.status}: hovering", "warning")
+                    self._event("failsafe", f"{what}: hovering", "warning")
             elif lost_since is not None:
                 self._event("failsafe", f"fixes back after {now - lost_since:.1f} s: resuming")
                 lost_since = None
             speed = math.hypot(*self._velocity_or_zero(now))
-            if cmd.status == "goal" and speed < self.o.goal_speed_m_s:
-                goal_since = now if goal_since is None else goal_since
-                if now - goal_since >= self.o.goal_hold_s:
-                    return "goal reached"
-            else:
-                goal_since = None
+            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None, speed):
+                return "goal reached"
             self._show(cmd, ages, speed)
+
+    def _goal_fix(self, cmd: Command, fixes: dict[int, tuple[float, float]]
+                  ) -> tuple[float, float] | None:
+        """The goal landmark's fix when the command comes from a goal cell, else None."""
+        if cmd.cell is None or self._goal_id is None or not isinstance(
+                self.table.cells[cmd.cell].exit, GoalExit):
+            return None
+        return fixes.get(self._goal_id)
 
     def _send_command(self, cmd: Command) -> tuple[float, float, float]:
         """The command as a local-NED velocity setpoint, altitude held, limits enforced again."""
@@ -429,7 +447,7 @@ class Flight:
             self._land()
             return Outcome(0, reason + "; landed")
         self.streaming = True  # hover until the holding mode takes over
-        self._request_mode(hold_mode(self.tm.flavor))
+        self._request_mode(hold_mode(self.tm.flavor), self.o.start_attempts)
         self.streaming = False
         return Outcome(0, reason + f"; holding in {self.tm.mode}")
 
@@ -439,7 +457,7 @@ class Flight:
         try:
             self.streaming = True
             self._pump(3 * self.period_s)
-            self._request_mode(hold_mode(self.tm.flavor))
+            self._request_mode(hold_mode(self.tm.flavor), self.o.start_attempts)
             self.streaming = False
             if land if land is not None else self.o.on_abort == "land":
                 self._land()
@@ -537,31 +555,42 @@ class Flight:
                 self.tm.sysid, self.tm.compid = src, comp
                 self.fix_source = self.o.fix_source or (src, comp)
             else:
+                if kind == "HEARTBEAT" and flavor_of(msg) is not None:
+                    self.link.reject("heartbeat of an autopilot other than --sysid/--compid")
                 return
-        if kind == "LANDING_TARGET" and (src, comp) == self.fix_source:
-            self._fix(msg, now)
+        if kind == "LANDING_TARGET":
+            if (src, comp) == self.fix_source:
+                self._fix(msg, now)
+            else:
+                self.link.reject(FIX_NOT_FROM_SOURCE)
             return
         if src != self.tm.sysid or comp != self.tm.compid:
             self.link.reject("from another system or component")
             return
         if kind == "HEARTBEAT":
-            self._heartbeat(msg, now)
+            if flavor_of(msg) == self.tm.flavor:
+                self._heartbeat(msg, now)
+            else:
+                self.link.reject("heartbeat of another autopilot type from the autopilot's ids")
         elif kind == "LOCAL_POSITION_NED":
-            if self._newer(msg, kind):
+            # judge the values before the time: an absurd message must not move the clock
+            why = _absurd_position(msg)
+            if why is not None:
+                self.link.reject(why)
+            elif self._newer(msg, kind):
                 self._position(msg, now)
         elif kind == "ATTITUDE":
-            if not self._newer(msg, kind):
-                return
-            if all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
-                self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
-            else:
+            if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
                 self.link.reject("non-finite ATTITUDE")
+            elif self._newer(msg, kind):
+                self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
         elif kind == "EXTENDED_SYS_STATE":
             self.tm.landed_state, self.tm.landed_state_t = msg.landed_state, now
-        elif kind == "LANDING_TARGET":
-            self.link.reject("fix from a component other than --fix-source")
         elif kind == "COMMAND_ACK":
-            self.tm.acks[msg.command] = (msg.result, now)
+            if self._for_us(msg):
+                self.tm.acks[msg.command] = (msg.result, now)
+            else:
+                self.link.reject("COMMAND_ACK addressed to another system")
         elif kind == "STATUSTEXT":
             text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
             self.tm.texts.append(text)
@@ -579,17 +608,16 @@ class Flight:
         self.tm.heartbeats += 1
 
     def _position(self, msg: Any, now: float) -> None:
-        values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-        if not all(math.isfinite(v) for v in values):
-            self.link.reject("non-finite LOCAL_POSITION_NED")
-        elif max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > \
-                MAX_SPEED_M_S:
-            self.link.reject("absurd LOCAL_POSITION_NED")
-        else:
-            self.tm.position_ned = (msg.x, msg.y, msg.z)
-            self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
-            self.tm.position_t = now
-            self._record_state(now)
+        self.tm.position_ned = (msg.x, msg.y, msg.z)
+        self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
+        self.tm.position_t = now
+        self._record_state(now)
+
+    def _for_us(self, ack: Any) -> bool:
+        """A COMMAND_ACK for us, or for everyone (MAVLink 1 acks carry no target: 0)."""
+        system, component = getattr(ack, "target_system", 0), getattr(ack, "target_component", 0)
+        return system in (0, self.link.mav.srcSystem) and component in (
+            0, self.link.mav.srcComponent)
 
     def _newer(self, msg: Any, kind: str) -> bool:
         """Telemetry newer than what is held (by time since boot); notes a reboot when that
@@ -695,6 +723,50 @@ class Flight:
 
     def _boot_ms(self) -> int:
         return int((self.clock() - self.started) * 1000)
+
+
+def _absurd_position(msg: Any) -> str | None:
+    """Why a LOCAL_POSITION_NED cannot be an indoor vehicle's, or None when it can."""
+    values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+    if not all(math.isfinite(v) for v in values):
+        return "non-finite LOCAL_POSITION_NED"
+    if max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > MAX_SPEED_M_S:
+        return "absurd LOCAL_POSITION_NED"
+    return None
+
+
+class _GoalWatch:
+    """Decides "goal reached": the goal landmark's fix, averaged over the last ``hold_s``, lies
+    within ``tolerance_m`` of the vehicle, which has stayed slower than ``speed_m_s`` meanwhile.
+
+    The average, not every single fix: with fix noise near the tolerance (0.1 m per axis) a
+    vehicle sitting on the goal sees single fixes outside it most of the time, and waiting for
+    ``hold_s`` of consecutive fixes within it would never end.
+
+    >>> w = _GoalWatch(1.0, 0.1, 0.15)
+    >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0), 0.0) for t in range(12)][-3:]
+    [False, True, True]
+    """
+
+    def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
+        self.hold_s, self.tolerance_m, self.speed_m_s = hold_s, tolerance_m, speed_m_s
+        self.since: float | None = None
+        self.window: deque[tuple[float, float, float]] = deque()
+
+    def update(self, now: float, goal_fix: tuple[float, float] | None, speed: float) -> bool:
+        """One tick: the goal fix (None outside a goal cell or without fresh fixes), the speed."""
+        if goal_fix is None or speed >= self.speed_m_s:
+            self.since = None
+            self.window.clear()
+            return False
+        self.since = now if self.since is None else self.since
+        self.window.append((now, goal_fix[0], goal_fix[1]))
+        while now - self.window[0][0] > self.hold_s:
+            self.window.popleft()
+        n = len(self.window)
+        east = sum(w[1] for w in self.window) / n
+        north = sum(w[2] for w in self.window) / n
+        return now - self.since >= self.hold_s and math.hypot(east, north) <= self.tolerance_m
 
 
 class _LapCounter:

@@ -8,7 +8,9 @@ Everything the link refuses is counted by reason (``LinkStats``) and handed to `
 message ids, and with signing (``Signing``) every frame unsigned, wrongly signed or replayed.
 Over UDP each datagram is parsed on its own, so a truncated frame cannot swallow the next one, and
 once the autopilot is known (``target_system``/``target_component``) the link sends only to the
-address its heartbeats come from: another sender on the port hears nothing of the flight.
+address its heartbeats come from (the peer): another sender on the port hears nothing of the
+flight, and a frame carrying the autopilot's ids from another address is refused (a rogue sender
+cannot pose as the autopilot). The peer moves only after it has been silent ``PEER_SILENT_S``.
 """
 from __future__ import annotations
 
@@ -151,6 +153,8 @@ def read_signing_key(path: str | Path) -> bytes:
     The file holds one line: 64 hexadecimal digits (the key itself), or else a passphrase, whose
     SHA-256 is the key, as MAVProxy's ``signing setup PASSPHRASE`` derives it (so one passphrase
     file serves lpmav, the mock and an autopilot set up with MAVProxy; MAVProxy needs ASCII).
+    Hexadecimal digits alone but not 64 of them are refused: a damaged key, not a passphrase.
+    No message quotes the file's content.
 
     >>> import tempfile
     >>> with tempfile.NamedTemporaryFile("w", suffix=".key", delete=False) as f:
@@ -171,7 +175,10 @@ def read_signing_key(path: str | Path) -> bytes:
     if not text or "\n" in text:
         raise UsageError(f"--signing-key {path}: expected one line (64 hexadecimal digits or a "
                          f"passphrase), got {'nothing' if not text else 'several lines'}")
-    if len(text) == 64 and all(c in "0123456789abcdefABCDEF" for c in text):
+    if all(c in "0123456789abcdefABCDEF" for c in text):
+        if len(text) != 64:  # a key cut short or padded, not a passphrase: say so
+            raise UsageError(f"--signing-key {path}: {len(text)} hexadecimal digits; a key is 64 "
+                             "(32 bytes). A passphrase must not be all hexadecimal digits")
         return bytes.fromhex(text)
     return hashlib.sha256(text.encode("utf-8")).digest()
 
@@ -251,6 +258,10 @@ def _bad_data_reason(msg: Any, check: SignatureCheck | None) -> str:
 #: Datagrams read per ``receive`` at most, so a flood cannot hold the loop.
 MAX_DATAGRAMS = 2000
 _UDP_MAX = 65535
+#: The autopilot's address may change (a restarted router) only after this much silence (s):
+#: longer than a flight's heartbeat timeout, so no flight in progress changes its peer.
+PEER_SILENT_S = 5.0
+FROM_ANOTHER_ADDRESS = "the autopilot's ids from another address"
 
 
 class Link:
@@ -262,7 +273,8 @@ class Link:
     """
 
     def __init__(self, url: str, *, source_system: int = 255, source_component: int = 191,
-                 tap: Tap | None = None, signing_key: bytes | None = None) -> None:
+                 tap: Tap | None = None, signing_key: bytes | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=source_component,
@@ -285,6 +297,8 @@ class Link:
         self._udp = isinstance(self.conn, mavutil.mavudp)
         self._server = self._udp and bool(self.conn.udp_server)
         self.peer: tuple[str, int] | None = None  # where the autopilot's heartbeats come from
+        self._clock = clock
+        self._peer_heard = -math.inf
 
     def _setup_signing(self, key: bytes) -> None:
         if len(key) != 32:
@@ -344,14 +358,27 @@ class Link:
                 break
             except OSError:  # e.g. ECONNREFUSED after an ICMP port unreachable
                 break
-            msgs = self._parse_datagram(data)
-            for msg in msgs:
-                if self._accept(msg):
-                    out.append(msg)
-                    self._note_sender(msg, addr)
-            if self._server and self.peer is None and msgs:
+            if addr == self.peer:
+                self._peer_heard = self._clock()
+            accepted = [msg for msg in self._parse_datagram(data)
+                        if self._from_peer(msg, addr) and self._accept(msg)]
+            for msg in accepted:
+                self._note_sender(msg, addr)
+            out.extend(accepted)
+            if self._server and self.peer is None and accepted:
                 self.conn.clients.add(addr)  # until the autopilot is known, answer everyone
         return out
+
+    def _from_peer(self, msg: Any, addr: tuple[str, int]) -> bool:
+        """False (and counted) for a frame with the autopilot's ids from another address than
+        the autopilot's, while the autopilot is heard (see PEER_SILENT_S)."""
+        if (self.peer is None or addr == self.peer or msg.get_type() == "BAD_DATA"
+                or (msg.get_srcSystem(), msg.get_srcComponent())
+                != (self.target_system, self.target_component)
+                or self._clock() - self._peer_heard > PEER_SILENT_S):
+            return True
+        self.reject(FROM_ANOTHER_ADDRESS, bytes(msg.get_msgbuf()[:64]))
+        return False
 
     def _parse_datagram(self, data: bytes) -> list[Any]:
         """The messages of one datagram; bytes left over are a truncated frame."""
@@ -380,15 +407,17 @@ class Link:
         return True
 
     def _note_sender(self, msg: Any, addr: tuple[str, int]) -> None:
-        """Send to the autopilot alone once its heartbeat is heard (signed, with signing)."""
-        if not (self._server and self.target_system and msg.get_type() == "HEARTBEAT"
+        """Pin the autopilot's address once its heartbeat is heard; a server (``udp:``) then
+        sends to it alone."""
+        if not (self.target_system and msg.get_type() == "HEARTBEAT"
                 and msg.get_srcSystem() == self.target_system
                 and msg.get_srcComponent() == self.target_component):
             return
         if addr != self.peer:
-            self.peer = addr
-            self.conn.clients = {addr}
-            self.conn.clients_last_alive = {addr: time.time()}
+            self.peer, self._peer_heard = addr, self._clock()
+            if self._server:
+                self.conn.clients = {addr}
+                self.conn.clients_last_alive = {addr: time.time()}
 
     def send(self, msg: Any) -> None:
         """Send one message (built with ``self.mav.*_encode``), signed when signing is on."""

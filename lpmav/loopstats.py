@@ -4,7 +4,9 @@ A tick is due every period; its *lateness* is how long after that it started, it
 time from then to the setpoint sent and recorded. A tick later than one period has missed its
 setpoint deadline (the loop then skips the missed ticks rather than bursting). Each quantity goes
 into a fixed log-spaced histogram, and per ``window_s`` into a (count, sum, max) row, the rows
-kept in a bounded list, so an hour-long flight can show whether anything grew.
+kept in a bounded list, so an hour-long flight can show whether anything grew; ``tick`` returns
+each window's line as it closes, for the flight log (``lpmav fly`` records it as a ``loop``
+event, which ``tools/soak.py`` reads).
 """
 from __future__ import annotations
 
@@ -25,6 +27,19 @@ class _Window:
     work_sum: float = 0.0
     work_max: float = 0.0
     late_max: float = 0.0
+    missed: int = 0
+
+
+def window_line(index: int, w: _Window) -> str:
+    """One window as a line of ``key=value`` (ms), as recorded in the log's ``loop`` events.
+
+    >>> window_line(3, _Window(0.0, 2, 0.002, 0.0015, 0.004, 0))
+    'window 3: ticks=2 work_mean_ms=1.000 work_max_ms=1.500 late_max_ms=4.0 missed=0'
+    """
+    mean = w.work_sum / w.n if w.n else 0.0
+    return (f"window {index}: ticks={w.n} work_mean_ms={mean * 1e3:.3f} "
+            f"work_max_ms={w.work_max * 1e3:.3f} late_max_ms={w.late_max * 1e3:.1f} "
+            f"missed={w.missed}")
 
 
 class Histogram:
@@ -68,27 +83,36 @@ class LoopStats:
         self.missed = 0
         self.windows: list[_Window] = []
 
-    def tick(self, t: float, lateness_s: float, work_s: float) -> None:
-        """One tick that started ``lateness_s`` after it was due (at clock ``t``)."""
+    def tick(self, t: float, lateness_s: float, work_s: float) -> str | None:
+        """One tick that started ``lateness_s`` after it was due (at clock ``t``).
+
+        Returns the line of the window this tick closed (``window_line``), None mostly.
+        """
         self.lateness.add(max(0.0, lateness_s))
         self.work.add(max(0.0, work_s))
-        if lateness_s > self.period_s:
-            self.missed += 1
+        late = lateness_s > self.period_s
+        self.missed += late
+        closed = None
         if not self.windows or t - self.windows[-1].start >= self.window_s:
+            if self.windows:
+                closed = window_line(len(self.windows) - 1, self.windows[-1])
             self.windows.append(_Window(t))
             if len(self.windows) > MAX_WINDOWS:
                 self._merge()
         w = self.windows[-1]
+        w.missed += late
         w.n += 1
         w.work_sum += work_s
         w.work_max = max(w.work_max, work_s)
         w.late_max = max(w.late_max, lateness_s)
+        return closed
 
     def _merge(self) -> None:
         merged = []
         for a, b in zip(self.windows[0:-1:2], self.windows[1:-1:2]):
             merged.append(_Window(a.start, a.n + b.n, a.work_sum + b.work_sum,
-                                  max(a.work_max, b.work_max), max(a.late_max, b.late_max)))
+                                  max(a.work_max, b.work_max), max(a.late_max, b.late_max),
+                                  a.missed + b.missed))
         if len(self.windows) % 2 == 0:
             merged.append(self.windows[-2])
         self.windows = merged + [self.windows[-1]]

@@ -67,7 +67,8 @@ def check_address(conn: str) -> str:
 
 
 def read_key(path: Path) -> bytes:
-    """The 32-byte signing key of a key file: 64 hex digits, else SHA-256 of the passphrase.
+    """The 32-byte signing key of a key file: 64 hex digits, else SHA-256 of the passphrase
+    (one that is not all hex digits).
 
     Raises LinkError with a one-line reason.
     """
@@ -77,16 +78,21 @@ def read_key(path: Path) -> bytes:
         raise LinkError(f"--signing-key {path}: cannot read it as text ({e})") from None
     if not text or "\n" in text:
         raise LinkError(f"--signing-key {path}: expected one line: 64 hex digits or a passphrase")
-    try:
-        if len(text) == 64:
-            return bytes.fromhex(text)
-    except ValueError:
-        pass
+    if all(c in "0123456789abcdefABCDEF" for c in text):
+        if len(text) != 64:
+            raise LinkError(f"--signing-key {path}: {len(text)} hex digits; a key is 64")
+        return bytes.fromhex(text)
     return hashlib.sha256(text.encode("utf-8")).digest()
 
 
+#: A new signed stream may start at most one minute (in 10 us units) behind the mock's clock, as
+#: the MAVLink 2 signing spec says: older is a replay of a capture from an earlier session.
+NEW_STREAM_SLACK = 6_000_000
+
+
 class _Verifier:
-    """Checks a signed frame: signature first, then that its timestamp is newer on its stream."""
+    """Checks a signed frame: signature first, then that its timestamp is newer on its stream
+    (and, on a new stream, at most NEW_STREAM_SLACK behind the mock's own timestamp)."""
 
     def __init__(self, key: bytes, mav: Any) -> None:
         self.key, self.mav = key, mav
@@ -102,6 +108,9 @@ class _Verifier:
         stream = (msgbuf[-13], system, component)
         if stamp <= self.last.get(stream, -1):
             self.why = "replayed signature"
+            return False
+        if stream not in self.last and stamp + NEW_STREAM_SLACK < self.mav.signing.timestamp:
+            self.why = "old signature on a new stream"
             return False
         self.last[stream] = stamp
         self.mav.signing.timestamp = max(self.mav.signing.timestamp, stamp)

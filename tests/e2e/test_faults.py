@@ -1,0 +1,459 @@
+"""The fault matrix: ``lpmav fly`` against the mock under one link, sensor or vehicle fault per row.
+
+Each row of ``SCENARIOS`` is a named fault (the mock's options), the end it must have (``Expect``:
+the goal reached, a hover then the goal, or an abort with its reason and exit status), and how it is
+judged. Every row is judged the same three ways, from outside lpmav where that is possible:
+
+- **free space**: every airborne point of the mock's ``--truth`` lies in the world's cells, to
+  1e-6 m (``test_fly.min_clearance``);
+- **no stale command**: from the MCAP log lpmav writes, every setpoint was computed from fixes no
+  older than the fix timeout, by the loop's own ages (``/lpmav/fixes``) and by the wire: each fix a
+  step used is matched to the ``LANDING_TARGET`` frame it was decoded from (``/lpmav/mavlink/in``),
+  and that frame's arrival must lie within the timeout (plus the tick's own work) before the step;
+  a step without fresh fixes must have commanded a hover;
+- **the documented end**: exit status, last line, and what the truth shows (at the goal and still,
+  or stopped and holding, or, after a reboot, never armed again).
+
+The rows fly concurrently (``LPMAV_E2E_PARALLEL`` flights at a time, default 4): each flight is
+judged from its own truth and log, and lpmav's wall-clock timeouts (fix age 0.3 s, heartbeat 3 s)
+are far above the scheduling delays of a loaded 2-core machine. Scenarios whose point is one of
+lpmav's wall-clock timeouts, or the vehicle's (ArduPilot's 3 s ``GUID_TIMEOUT`` in vehicle time),
+fly at ``SLOW`` speedup and are sized in wall seconds (``test_fly``'s module docstring).
+
+The faults already in ``test_fly.py`` (20 % loss, 100 ms latency, 2 s fix blackout, 5 s link cut,
+pilot mode change, arming denied, SIGTERM) are not repeated here. ``tools/fault_matrix.py`` runs
+these same rows and writes ``docs/faults.md``.
+"""
+from __future__ import annotations
+
+import base64
+import concurrent.futures
+import json
+import math
+import os
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pytest
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+
+from lpmav import replay
+from lpmav.mission import Goal
+
+from .test_fly import (
+    FAST,
+    GOAL_M,
+    MISSIONS,
+    NEAR,
+    SLOW,
+    STILL_M_S,
+    Flight,
+    Launcher,
+    goal_distance,
+    laps,
+    min_clearance,
+    tables,
+)
+
+__all__ = ["SCENARIOS", "Measured", "Scenario", "judge", "measure", "run_scenario", "tables"]
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2
+
+#: lpmav's default fix timeout (``lpmav fly --fix-timeout``), s of wall clock
+FIX_TIMEOUT_S = 0.3
+#: a step's own work, from taking its clock to recording the setpoint sent (s); generous for load
+TICK_WORK_S = 0.1
+#: in the outlier row, a fix the law used may disagree with the cell's others (landmark - fix) by
+#: at most this (m), well below the 1.5 m jump: the motion between fixes (elsewhere, under load, a
+#: fix 0.3 s old is 1.2 m of vehicle motion at --speedup 4, so the bound is not applied)
+MAX_SPREAD_M = 0.75
+PARALLEL = int(os.environ.get("LPMAV_E2E_PARALLEL", "4"))
+LANDING_TARGET, SETPOINT, COMMAND_LONG = 149, 84, 76
+ARM = 400
+
+End = Literal["goal", "hover-goal", "hover-laps", "abort"]
+
+
+@dataclass(frozen=True)
+class Expect:
+    """The documented end of a scenario."""
+
+    end: End
+    status: int = 0
+    reason: str = r"^done: goal reached"   # regex on lpmav's last line
+    hold: str | None = "LOITER"           # the truth's last mode (None: not judged)
+    rejects: str | None = None             # a reason lpmav must have counted (regex)
+    text: str = ""                          # the end in words, for docs/faults.md
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One row: a name, the mock's fault options, lpmav's options, and the expected end."""
+
+    name: str
+    mock: tuple[str, ...]
+    expect: Expect
+    fly: tuple[str, ...] = ()
+    speedup: float = FAST
+    at: tuple[float, float] = NEAR
+    timeout_s: float = 90.0
+    note: str = ""
+    mission: str = "building"
+
+
+GOAL = Expect("goal", text="reaches the goal, holds in LOITER")
+RESUME = Expect("hover-goal", text="hovers on stale fixes, resumes, reaches the goal")
+
+
+def _k(wall_s: float, speedup: float) -> str:
+    """A duration of ``wall_s`` wall seconds in the mock's vehicle seconds."""
+    return f"{wall_s * speedup:g}"
+
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("loss-0", ("--loss", "0"), GOAL, note="the baseline: a perfect link"),
+    Scenario("loss-10", ("--loss", "0.1"), GOAL),
+    Scenario("loss-30", ("--loss", "0.3"), GOAL),
+    Scenario("loss-50", ("--loss", "0.5"), GOAL,
+             note="half the packets lost each way: a command and its ack get through 1 in 4"),
+    Scenario("latency-50", ("--latency", "50"), GOAL),
+    Scenario("latency-150", ("--latency", "150"), GOAL),
+    Scenario("latency-300", ("--latency", "300"), GOAL, speedup=SLOW,
+             note="at SLOW speedup, so the vehicle sees 0.6 s of delay each way, not 1.2 s"),
+    Scenario("reorder-duplicate", ("--reorder", "0.2,40", "--duplicate", "0.2"),
+             Expect("goal", rejects=r"out of order or repeated",
+                    text="reaches the goal; overtaken and repeated fixes and telemetry refused")),
+    Scenario("link-cut-1s", ("--link-cut", f"3,{_k(1, SLOW)}"), RESUME, speedup=SLOW,
+             note="shorter than the heartbeat timeout (3 s) and than GUID_TIMEOUT"),
+    Scenario("link-cut-10s", ("--link-cut", f"3,{_k(10, SLOW)}"),
+             Expect("abort", 1, r"^aborted: heartbeat lost for [0-9.]+ s: abort",
+                    text="the vehicle stops by its own GUID_TIMEOUT; lpmav aborts on the lost "
+                         "heartbeat and sets LOITER once the link is back; exit 1"),
+             speedup=SLOW),
+    Scenario("reboot", ("--reboot", "4,2"),
+             Expect("abort", 1, r"^aborted: (the autopilot rebooted|the vehicle disarmed "
+                    r"unexpectedly)", hold=None,
+                    text="the motors stop and the vehicle falls; lpmav aborts on the reboot and "
+                         "commands nothing more (never re-arms); exit 1")),
+    Scenario("hide-1-landmark-1s", ("--hide-landmarks", f"9@3,{_k(1, FAST)}"), RESUME,
+             note="landmark 9 is a vertex of cells 3, 4 and 8 (the whole route)"),
+    Scenario("hide-1-landmark", ("--hide-landmarks", "11"),
+             Expect("abort", 1, r"^aborted: fixes (lost|stale) for [0-9.]+ s: abort",
+                    text="flies cell 3, stops at its exit (landmark 11 of cell 4 never seen), "
+                         "hovers, aborts after --lost-timeout; exit 1")),
+    Scenario("outlier", ("--outlier", "9,1.5,0.3"),
+             Expect("goal", rejects=r"fix jump \(outlier\)",
+                    text="reaches the goal; the jumping fixes refused by the fix gate")),
+    Scenario("noise-0.02", ("--noise", "0.02"), GOAL),
+    Scenario("noise-0.05", ("--noise", "0.05"), GOAL),
+    Scenario("noise-0.1", ("--noise", "0.1"), GOAL),
+    Scenario("patrol-link-cut-1s", ("--link-cut", f"3,{_k(1, SLOW)}"),
+             Expect("hover-laps", reason=r"^done: completed 1 lap",
+                    text="order 2: hovers while the telemetry is stale, resumes, completes the "
+                         "lap"),
+             fly=("--laps", "1"), speedup=SLOW, at=(2.0, 2.0), mission="patrol",
+             note="the patrol (order 2, acceleration law); lpmav used to crash here with "
+                  "'ValueError: order 2: velocity is required' once its velocity was stale"),
+    Scenario("blackout-0.5s", ("--fix-blackout", f"3,{_k(0.5, FAST)}"), RESUME),
+    Scenario("blackout-5s", ("--fix-blackout", f"3,{_k(5, FAST)}"),
+             Expect("abort", 1, r"^aborted: fixes stale for [0-9.]+ s: abort",
+                    text="hovers on stale fixes, aborts after --lost-timeout (3 s), LOITER; "
+                         "exit 1")),
+)
+
+
+# --- measuring a flight ---------------------------------------------------------------------
+
+@dataclass
+class Measured:
+    """What one flight did, from its truth, its log and lpmav's output."""
+
+    scenario: Scenario
+    flight: Flight
+    clearance_m: float
+    setpoints: int
+    hovers: int
+    max_age_s: float            # oldest fix any moving setpoint used, by the loop's own ages
+    max_wire_age_s: float       # the same, from the frames' arrival on the wire
+    max_law_age_s: float        # oldest fix of the commanding cell's own landmarks (loop ages)
+    spread_m: float             # largest disagreement of a fix the law used with the others (m)
+    unmatched: int              # used fixes with no LANDING_TARGET frame carrying them
+    stale_moves: list[str]      # setpoints that moved on stale or no fixes (must be empty)
+    rejected: dict[str, int]
+    hovered: str | None         # lpmav's "fixes back after X s" line, if any
+    arm_after: int              # arming commands sent after the first abort/failsafe
+    to_goal_s: float | None     # vehicle s from takeoff to at-the-goal-and-still
+    fault_t: float | None = None
+    events: list[str] = field(default_factory=list)
+
+    def outcome(self) -> str:
+        """The measured end, one phrase."""
+        last = (self.flight.lines or [""])[-1]
+        last = re.sub(r" \(\d+ setpoints\).*$", "", last)
+        if self.to_goal_s is not None and self.flight.status == 0:
+            return f"exit 0, at the goal {self.to_goal_s:.1f} s after takeoff"
+        return f"exit {self.flight.status}: {last.split(': ', 1)[-1]}"
+
+
+def _wire(log: Path) -> tuple[dict[int, tuple[list[int], list[tuple[float, float]]]], list[int]]:
+    """LANDING_TARGET frames received (by landmark: arrival ns, (d_east, d_north)) and the
+    arrival times of every arming command sent."""
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    fixes: dict[int, tuple[list[int], list[tuple[float, float]]]] = {}
+    arms: list[int] = []
+    channels: dict[int, str] = {}
+    with log.open("rb") as f:
+        for record in StreamReader(f, skip_magic=False).records:
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+                continue
+            if not isinstance(record, Message):
+                continue
+            topic = channels.get(record.channel_id)
+            if topic not in ("/lpmav/mavlink/in", "/lpmav/mavlink/out"):
+                continue
+            d = json.loads(record.data)
+            if d["msgid"] not in (LANDING_TARGET, COMMAND_LONG):
+                continue
+            for msg in parser.parse_buffer(base64.b64decode(d["frame"])) or ():
+                if msg.get_msgId() == LANDING_TARGET and topic.endswith("/in"):
+                    ts, vs = fixes.setdefault(int(msg.target_num), ([], []))
+                    ts.append(record.log_time)
+                    vs.append((float(msg.y), float(msg.x)))   # local NED -> (east, north)
+                elif msg.get_msgId() == COMMAND_LONG and msg.command == ARM and msg.param1 == 1:
+                    arms.append(record.log_time)
+    return fixes, arms
+
+
+def _wire_age(wire: dict[int, tuple[list[int], list[tuple[float, float]]]], lid: int,
+              fix: tuple[float, float], t_ns: int) -> float | None:
+    """Seconds from the arrival of the newest frame carrying ``fix`` of ``lid`` to ``t_ns``."""
+    ts, vs = wire.get(lid, ([], []))
+    k = int(np.searchsorted(ts, t_ns, side="right"))
+    for j in range(k - 1, max(-1, k - 400), -1):
+        if abs(vs[j][0] - fix[0]) < 1e-5 and abs(vs[j][1] - fix[1]) < 1e-5:
+            return (t_ns - ts[j]) * 1e-9
+    return None
+
+
+@dataclass(frozen=True)
+class LogCheck:
+    """What a flight log says about the setpoints and the fixes they came from."""
+
+    setpoints: int
+    hovers: int
+    max_age_s: float
+    max_wire_age_s: float
+    max_law_age_s: float
+    unmatched: int
+    stale_moves: list[str]
+    arms_ns: list[int]
+    events: list[tuple[int, str]]
+    spread_m: float
+
+
+def check_log(log: Path) -> LogCheck:
+    """Setpoints, hovers, oldest fix ages (loop, wire, the commanding cell's), unmatched fixes,
+    setpoints that moved on stale data, arming commands sent (ns), and the events."""
+    flight = replay.read(log)
+    assert flight.table is not None
+    needs = {c.id: set(c.landmark_ids) for c in flight.table.cells}
+    ages = {r.t_ns: {lid: age for lid, _, _, age in r.fixes} for r in flight.fixes}
+    wire, arms = _wire(log)
+    landmarks = flight.table.landmarks
+    max_age = max_wire = max_law = spread = 0.0
+    unmatched, hovers, bad = 0, 0, []
+    for c in flight.controls:
+        moving = c.sent is not None and math.hypot(c.sent[0], c.sent[1]) > 0.0
+        hovers += not moving
+        if not moving:
+            continue
+        used = dict(c.fixes)
+        if not used or c.command.status not in ("ok", "goal"):
+            bad.append(f"step {c.step}: moved with status {c.command.status}, {len(used)} fixes")
+            continue
+        step_ages = ages.get(c.t_ns, {})
+        law = needs.get(c.command.cell if c.command.cell is not None else -1, set())
+        spread = max(spread, _spread([(landmarks[lid][0] - fix[0], landmarks[lid][1] - fix[1])
+                                      for lid, fix in used.items() if lid in law]))
+        for lid, fix in used.items():
+            age = step_ages.get(lid, math.inf)
+            max_age = max(max_age, age)
+            if lid in needs.get(c.command.cell if c.command.cell is not None else -1, ()):
+                max_law = max(max_law, age)
+            if age > FIX_TIMEOUT_S:
+                bad.append(f"step {c.step}: landmark {lid} {age:.3f} s old")
+            wage = _wire_age(wire, lid, fix, c.t_ns)
+            if wage is None:
+                unmatched += 1
+                continue
+            max_wire = max(max_wire, wage)
+            if wage > FIX_TIMEOUT_S + TICK_WORK_S:
+                bad.append(f"step {c.step}: landmark {lid} arrived {wage:.3f} s before")
+    events = [(e.t_ns, f"{e.kind}: {e.text}") for e in flight.events]
+    return LogCheck(len(flight.controls), hovers, max_age, max_wire, max_law, unmatched, bad,
+                    arms, events, spread)
+
+
+def _spread(positions: list[tuple[float, float]]) -> float:
+    """Largest distance (m) of a landmark's view of the vehicle (landmark - fix) from their
+    median: a fix that jumped shows as an outlier here.
+
+    >>> _spread([(1.0, 1.0), (1.0, 1.1), (3.0, 1.0)])
+    2.0
+    """
+    if not positions:
+        return 0.0
+    e, n = np.median(np.array(positions), axis=0)
+    return float(max(math.hypot(x - e, y - n) for x, y in positions))
+
+
+def _rejected(lines: list[str]) -> dict[str, int]:
+    """lpmav's closing ``ignored: N reason, M reason`` line, as {reason: count}."""
+    for line in reversed(lines):
+        if line.startswith("ignored: "):
+            out = {}
+            for part in re.split(r", (?=\d+ )", line[len("ignored: "):]):
+                n, _, why = part.partition(" ")
+                out[why] = int(n)
+            return out
+    return {}
+
+
+def _laps_done(flight: Flight) -> int:
+    """Complete laps of the patrol cycle in the truth."""
+    objective = flight.world.objective
+    air = flight.truth.up > 1e-3
+    return laps(flight.truth.cell[air].tolist(), getattr(objective, "cells", ()))
+
+
+def _to_goal(flight: Flight) -> float | None:
+    """Vehicle seconds from takeoff to the first step at the goal (GOAL_M) and still."""
+    truth, world = flight.truth, flight.world
+    if not isinstance(world.objective, Goal) or not (truth.up > 1e-3).any():
+        return None
+    gx, gy = world.objective.point
+    there = np.flatnonzero((np.hypot(truth.east - gx, truth.north - gy) < GOAL_M)
+                           & (truth.speed < STILL_M_S) & (truth.up > 1.0))
+    return float(truth.t[there[0]] - truth.takeoff_t) if there.size else None
+
+
+def measure(scenario: Scenario, flight: Flight) -> Measured:
+    """Everything the matrix reports about one finished flight."""
+    assert flight.log is not None
+    lc = check_log(flight.log)
+    fail_t = next((t for t, e in lc.events if e.startswith("failsafe:")), None)
+    hovered = next((x for x in flight.lines if "fixes back after" in x), None)
+    airborne = bool((flight.truth.up > 1e-3).any())
+    clearance = min_clearance(flight.truth, flight.world) if airborne else math.nan
+    return Measured(scenario, flight, clearance, lc.setpoints,
+                    lc.hovers, lc.max_age_s, lc.max_wire_age_s, lc.max_law_age_s, lc.spread_m,
+                    lc.unmatched,
+                    lc.stale_moves, _rejected(flight.lines), hovered,
+                    sum(t > fail_t for t in lc.arms_ns) if fail_t is not None else 0,
+                    _to_goal(flight), events=[e for _, e in lc.events])
+
+
+def run_scenario(scenario: Scenario, gains: Path, directory: Path) -> Measured:
+    """Fly one row (lpmav and the mock as subprocesses in ``directory``) and measure it."""
+    return measure(scenario, fly_scenario(scenario, gains, directory))
+
+
+def fly_scenario(scenario: Scenario, gains: Path, directory: Path) -> Flight:
+    """Fly one row: lpmav and the mock as subprocesses in ``directory``, with a flight log."""
+    directory.mkdir(parents=True, exist_ok=True)
+    launcher = Launcher(directory)
+    try:
+        run = launcher(MISSIONS / f"{scenario.mission}.yaml", gains, at=scenario.at,
+                       speedup=scenario.speedup, mock=scenario.mock, fly=scenario.fly, log=True)
+        return run.finish(timeout=scenario.timeout_s, settle_s=0.5)
+    finally:
+        launcher.close()
+
+
+# --- judging ----------------------------------------------------------------------------------
+
+def judge(m: Measured) -> None:
+    """Assert the row ended as documented; the message says what was measured."""
+    s, f, e = m.scenario, m.flight, m.scenario.expect
+    info = f"{s.name}: {f.summary()}\n" + "\n".join(f.lines[-15:])
+    assert not m.stale_moves, f"{s.name}: setpoints on stale data: {m.stale_moves[:5]}"
+    assert m.unmatched == 0, f"{s.name}: {m.unmatched} used fixes not found on the wire"
+    if e.rejects is not None and "outlier" in e.rejects:
+        assert m.spread_m < MAX_SPREAD_M, f"{s.name}: a fix the law used is {m.spread_m:.2f} m " \
+            "off the others"
+    assert (f.truth.up > 1e-3).any(), f"{s.name}: never took off\n{info}"
+    assert f.status == e.status, info
+    assert re.search(e.reason, f.lines[-1]), info
+    truth = f.truth
+    if e.hold is not None:
+        assert truth.mode[-1] == e.hold, info
+    if e.end in ("goal", "hover-goal"):
+        assert goal_distance(truth, f.world) < GOAL_M and truth.speed[-1] < STILL_M_S, info
+        assert truth.up[-1] > 1.0, info
+    if e.end in ("hover-goal", "hover-laps"):
+        hover = next((k for k, x in enumerate(f.lines) if re.search(
+            r"(fixes (stale|lost)|velocity telemetry stale): hovering", x)), None)
+        back = next((k for k, x in enumerate(f.lines) if "fixes back after" in x), None)
+        assert hover is not None and back is not None and hover < back, info
+    if e.end == "hover-laps":
+        assert truth.speed[-1] < 0.1 and truth.up[-1] > 1.0 and _laps_done(f) >= 1, info
+    if e.end == "abort":
+        assert goal_distance(truth, f.world) > GOAL_M, "aborted on the way: " + info
+    if e.rejects is not None:
+        assert any(re.search(e.rejects, why) for why in m.rejected), f"{m.rejected}\n{info}"
+    assert m.arm_after == 0, f"{s.name}: {m.arm_after} arming commands after the failsafe"
+
+
+def _judge_reboot(m: Measured) -> None:
+    """After the reboot the vehicle is never armed again, and lands (falls) inside the walls."""
+    truth = m.flight.truth
+    after = truth.t > truth.takeoff_t
+    off = np.flatnonzero(after & ~truth.armed)
+    assert off.size and truth.t[off[0]] < truth.takeoff_t + 5.0, "no reboot seen"
+    assert not truth.armed[off[0]:].any(), "armed again after the reboot"
+    assert truth.up[-1] == 0.0, "on the floor after the reboot"
+
+
+# --- the tests --------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def matrix(request: pytest.FixtureRequest, tables: dict[str, Path],
+           tmp_path_factory: pytest.TempPathFactory
+           ) -> Iterator[dict[str, concurrent.futures.Future[Flight]]]:
+    """Every selected row, started at once on a pool of PARALLEL flights: name -> Future.
+    Each test measures its own flight (parsing the log takes CPU the flights should have)."""
+    chosen = {item.callspec.params["scenario"].name for item in request.session.items
+              if item.module is request.module and hasattr(item, "callspec")
+              and "scenario" in item.callspec.params}
+    root = tmp_path_factory.mktemp("faults")
+    with concurrent.futures.ThreadPoolExecutor(max_workers=PARALLEL) as pool:
+        futures = {s.name: pool.submit(fly_scenario, s, tables[s.mission], root / s.name)
+                   for s in SCENARIOS if s.name in chosen}
+        try:
+            yield futures
+        finally:
+            for fut in futures.values():
+                fut.cancel()
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=[s.name for s in SCENARIOS])
+def test_fault(matrix: dict[str, concurrent.futures.Future[Flight]],
+               scenario: Scenario) -> None:
+    """The row ends as documented, inside the free space, with no setpoint on stale data."""
+    flight = matrix[scenario.name].result(timeout=scenario.timeout_s * (1 + len(matrix) / PARALLEL))
+    m = measure(scenario, flight)
+    print(f"{scenario.name}: {m.outcome()}; min clearance {m.clearance_m:.3f} m; "
+          f"{m.setpoints} setpoints ({m.hovers} hover); oldest fix {m.max_age_s * 1e3:.0f} ms "
+          f"(wire {m.max_wire_age_s * 1e3:.0f} ms); rejected {m.rejected}")
+    judge(m)
+    if scenario.name == "reboot":
+        _judge_reboot(m)
