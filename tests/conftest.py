@@ -290,15 +290,18 @@ def vertex_lp(cell: Any, params: Any, *, fix_objective: float | None = None,
         b.append(fix_objective + l1_tol * max(1.0, abs(fix_objective)))
         cost = np.zeros(n)
         cost[n_theta + n_s:] = 1.0
-    for tol in (1e-9, 1e-7):  # tight first; HiGHS occasionally gives up ("Not Set") at 1e-9
-        res = linprog(cost, A_ub=np.array(A), b_ub=np.array(b), bounds=bounds, method="highs",
-                      options={"primal_feasibility_tolerance": tol,
-                               "dual_feasibility_tolerance": tol})
-        if res.status != 4:
+    # tight first; HiGHS occasionally gives up ("Not Set", or an iteration limit) at 1e-9, and
+    # under load its threaded simplex does not always take the same path: then the other method
+    for method, tol in (("highs", 1e-9), ("highs", 1e-7), ("highs-ipm", 1e-9), ("highs-ds", 1e-7)):
+        options: dict[str, Any] = {"primal_feasibility_tolerance": tol,
+                                   "dual_feasibility_tolerance": tol}
+        res = linprog(cost, A_ub=np.array(A), b_ub=np.array(b), bounds=bounds, method=method,
+                      options=options)
+        if res.status in (0, 2):
             break
     if res.status == 2:
         return RefSolution("infeasible", math.nan, np.zeros(0), np.zeros(0), np.zeros(0), math.nan)
-    assert res.status == 0, res.message
+    assert res.status == 0, f"reference LP: status {res.status}: {res.message}"
     theta = res.x[:n_theta]
     K1 = theta[:4 * m].reshape(2, 2 * m)
     K2 = theta[4 * m:].reshape(2, 2) if params.order == 2 else np.zeros((0, 0))
