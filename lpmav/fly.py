@@ -221,6 +221,7 @@ class Flight:
         if self.o.no_arm:
             self._wait_for_pilot(want)
             return
+        self._wait_for_position()
         if self.tm.flavor == "px4":
             # PX4 enters OFFBOARD only while setpoints stream, and may switch to it disarmed
             self.streaming = True
@@ -236,6 +237,16 @@ class Flight:
             self._command_until(mav.MAV_CMD_NAV_TAKEOFF, lambda: self.link.takeoff(self.altitude_m),
                                 self._climbing, attempts=self.o.start_attempts)
             self._climb()
+
+    def _wait_for_position(self) -> None:
+        """GUIDED and OFFBOARD both need the autopilot's position estimate: wait for it (up to
+        ``arm_timeout_s``; then the mode request gets the autopilot's own reason)."""
+        if self.tm.position_ned is not None:
+            return
+        self.say("waiting for the autopilot's position estimate ...")
+        self._pump_until(lambda: self.tm.position_ned is not None, self.o.arm_timeout_s)
+        if self.tm.position_ned is not None:
+            self._event("position", "position estimate valid")
 
     def _wait_for_pilot(self, want: str) -> None:
         self.say(f"--no-arm: waiting for the pilot to arm and switch to {want} ...")
@@ -501,7 +512,6 @@ class Flight:
         deadline = self.clock() + timeout_s
         while not done() and self.clock() < deadline:
             self._pump(min(0.05, self.period_s))
-
 
     def _command_ack(self, command: int, send: Callable[[], None], *,
                      accept_failure: bool = False, timeout_s: float = 1.5) -> int | None:
