@@ -63,6 +63,8 @@ class FlyOptions:
     reject_report_s: float = 10.0
 
 
+#: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
+SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
 #: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
 MAX_POSITION_M = 1.0e5
 MAX_SPEED_M_S = 100.0
@@ -126,6 +128,7 @@ class Telemetry:
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)
     rejected: dict[str, int] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
 
     @property
     def altitude_m(self) -> float | None:
@@ -209,11 +212,35 @@ class Flight:
                            (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
                            (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)):
             self.link.set_message_interval(msg_id, hz)
+        timeout_param = SETPOINT_TIMEOUT_PARAM[self.tm.flavor]
+        self.link.request_param(timeout_param)
         self._pump(0.5)
         name = {"ardupilot": "ArduPilot", "px4": "PX4"}[self.tm.flavor or "px4"]
         pos = "valid" if self.tm.position_ned is not None else "not valid yet"
         self._event("connected", f"{name} (system {self.tm.sysid}), mode {self.tm.mode}, "
                     f"{'armed' if self.tm.armed else 'disarmed'}, position {pos}")
+        self._pump_until(lambda: timeout_param in self.tm.params, 1.0)
+        self._check_setpoint_timeout(timeout_param)
+
+    def _check_setpoint_timeout(self, param: str) -> None:
+        """Warn when a link cut could carry the vehicle through the clearance band: the autopilot
+        keeps flying the last velocity setpoint for ``param`` seconds, and the barrier allows a
+        velocity toward a wall of up to ``c_b[0] * h`` at distance ``h`` from the band (order 1),
+        so the band holds through a cut only if ``c_b[0] * timeout <= 1``."""
+        timeout = self.tm.params.get(param)
+        if timeout is None:
+            self._event("link-cut", f"{param} not reported: the vehicle's behaviour on a link "
+                        "cut is unknown", "warning")
+            return
+        c0 = self.table.params.c_b[0]
+        if self.table.order == 1 and c0 * timeout > 1.0:
+            self._event("link-cut", f"{param} is {timeout:g} s: on a link cut the vehicle flies "
+                        f"its last setpoint that long, which with c_b {c0:g} can cross the "
+                        f"clearance band near a wall (set {param} <= {1.0 / c0:.2g} s, plus "
+                        "braking, to keep it)", "warning")
+        else:
+            self._event("link-cut", f"the vehicle flies a setpoint for {param} = {timeout:g} s "
+                        "after a link cut")
 
     def _start(self) -> None:
         assert self.tm.flavor is not None
@@ -601,6 +628,10 @@ class Flight:
                 self.tm.acks[msg.command] = (msg.result, now)
             else:
                 self.link.reject("COMMAND_ACK addressed to another system")
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+            if name and math.isfinite(msg.param_value):
+                self.tm.params[name] = float(msg.param_value)
         elif kind == "STATUSTEXT":
             text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
             self.tm.texts.append(text)

@@ -441,6 +441,11 @@ class Link:
         self.send(self.mav.command_long_encode(self.target_system, self.target_component,
                                                command, 0, *p))
 
+    def request_param(self, name: str) -> None:
+        """PARAM_REQUEST_READ by name (the autopilot answers with PARAM_VALUE)."""
+        self.send(self.mav.param_request_read_encode(self.target_system, self.target_component,
+                                                     name.encode("ascii"), -1))
+
     def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
         self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / rate_hz)
 
