@@ -20,6 +20,7 @@ _PLAN_EXAMPLE = """\
 example:
   lpmav plan missions/office.yaml --plot office.png
   lpmav plan missions/building.yaml -o building.gains.json --export-cells building.cells.yaml
+  lpmav plan warehouse.yaml --jobs 2          # a 10,000-cell floor on two cores
 exit status: 0 ok, 2 bad mission, 3 some cell infeasible (the table is not written)"""
 _SIM_EXAMPLE = """\
 example:
@@ -91,6 +92,9 @@ def _plan_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     sp.add_argument("--plot", type=Path, metavar="PNG", help="draw the cells, exits and goal")
     sp.add_argument("--export-cells", type=Path, metavar="CELLS.yaml",
                     help="write the cells as an explicit-cell mission (a template for a world)")
+    sp.add_argument("-j", "--jobs", type=_positive_int, default=1, metavar="N",
+                    help="solve the cells' LPs in N processes on maps of 1500 cells or more "
+                    "(default 1; the table is the same)")
     sp.add_argument("-q", "--quiet", action="store_true", help="print only errors")
     sp.set_defaults(func=cmd_plan)
 
@@ -333,7 +337,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
     progress = _Progress(f"solving {m.name}")
     try:
-        result = plan.plan(m, progress=progress)
+        result = plan.plan(m, progress=progress, jobs=args.jobs)
     finally:
         progress.close()
     out = args.output or args.mission.with_name(f"{m.name}.gains.json")

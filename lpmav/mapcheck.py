@@ -5,6 +5,7 @@ compared with a tolerance relative to the map's extent (``tolerances``).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -87,26 +88,35 @@ def check_polygon(polygon: Polygon, at: str, source: str, tol: Tolerances) -> No
 
 
 def check_cells(cells: Sequence[Polygon], free: ShPolygon, source: str, tol: Tolerances) -> None:
-    """Explicit cells: convex, inside the free space, no overlaps, cover it, no T-junctions."""
+    """Explicit cells: convex, inside the free space, no overlaps, cover it, no T-junctions.
+
+    Whether the cells stay inside the free space is asked of their union once: the area it has
+    outside bounds every cell's, and a cell's own difference with a free space of thousands of
+    holes costs as much as the holes (quadratic on a building floor). Only when the union is out
+    are the cells asked one by one, to name the first.
+    """
     polys = []
     for i, cell in enumerate(cells):
         at = f"map.cells[{i}]"
         check_polygon(cell, at, source, tol)
         if (k := reflex_vertex(cell)) is not None:
             raise MissionError(source, at, f"cell is not convex (at vertex {k}, {list(cell[k])})")
-        poly = ShPolygon(cell)
-        outside = poly.difference(free)
-        if outside.area > tol.area:
-            raise MissionError(source, at, f"extends outside the free space ({outside.area:.3g} m^2 "
-                               f"over a wall or obstacle, near {_near(outside)})")
-        polys.append(poly)
+        polys.append(ShPolygon(cell))
+    union = shapely.union_all(polys)
+    if union.difference(free).area > tol.area:
+        for i, poly in enumerate(polys):
+            outside = poly.difference(free)
+            if outside.area > tol.area:
+                raise MissionError(source, f"map.cells[{i}]", f"extends outside the free space "
+                                   f"({outside.area:.3g} m^2 over a wall or obstacle, near "
+                                   f"{_near(outside)})")
     tree = shapely.STRtree(polys)
     left, right = tree.query(polys, predicate="intersects")
     for i, j in zip(left.tolist(), right.tolist()):
         if i < j and (overlap := polys[i].intersection(polys[j]).area) > tol.area:
             raise MissionError(source, f"map.cells[{j}]", f"overlaps map.cells[{i}] "
                                f"({overlap:.3g} m^2 near {_near(polys[i].intersection(polys[j]))})")
-    missing = free.difference(shapely.union_all(polys))
+    missing = free.difference(union)
     if missing.area > tol.area:
         raise MissionError(source, "map.cells", f"cells do not cover the free space: "
                            f"{missing.area:.3g} m^2 uncovered near {_near(missing)}")
@@ -118,15 +128,15 @@ def reflex_vertex(polygon: Polygon) -> int | None:
 
     Collinear vertices (180 degrees) are allowed: neighbours may need them to share whole edges.
     """
-    pts = np.asarray(polygon, dtype=float)
     sign = 1.0 if _signed_area(polygon) > 0 else -1.0
-    prev = pts - np.roll(pts, 1, axis=0)
-    nxt = np.roll(pts, -1, axis=0) - pts
-    cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
-    scale = np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1)
-    # sin of the turn angle: a relative test, so tiny and huge cells are judged alike
-    bad = np.flatnonzero(sign * cross < -1e-9 * scale)
-    return int(bad[0]) if bad.size else None
+    n = len(polygon)
+    for k in range(n):  # plain floats: numpy on a 4-vertex array costs more than it computes
+        (ax, ay), (bx, by), (cx, cy) = polygon[k - 1], polygon[k], polygon[(k + 1) % n]
+        px, py, qx, qy = bx - ax, by - ay, cx - bx, cy - by
+        # sin of the turn angle: a relative test, so tiny and huge cells are judged alike
+        if sign * (px * qy - py * qx) < -1e-9 * math.hypot(px, py) * math.hypot(qx, qy):
+            return k
+    return None
 
 
 def _check_t_junctions(cells: Sequence[Polygon], source: str, tol: Tolerances) -> None:
@@ -201,6 +211,8 @@ def _near(geometry: shapely.Geometry) -> str:
 
 
 def _signed_area(polygon: Polygon) -> float:
-    pts = np.asarray(polygon, dtype=float)
-    x, y = pts[:, 0], pts[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    s = 0.0
+    for k in range(len(polygon)):  # shoelace, from the last vertex round
+        (x0, y0), (x1, y1) = polygon[k - 1], polygon[k]
+        s += x0 * y1 - x1 * y0
+    return 0.5 * s

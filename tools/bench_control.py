@@ -5,7 +5,8 @@
 
 Tables: the building mission (18 cells of 4 landmarks), an auto-cell warehouse of about 1,400
 cells (3 to 8 landmarks), and the building mission re-planned with every cell's landmarks being
-its own vertices and its neighbours' (12 to 16 landmarks: "many landmarks"). The fixes are those
+its own vertices and its neighbours' (8 to 10 landmarks: "many landmarks"), and with those of its
+neighbours' neighbours too (10 to 17). The fixes are those
 of ``lpmav sim`` flights from every default start (noise 1 cm, seeded), replayed in order into a
 fresh ``Controller`` per flight; each call is timed with ``perf_counter_ns`` (the timer's own
 cost, about 0.1 us, included). Cell switches and searches are part of the sample, as in flight.
@@ -27,25 +28,29 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
-import gen_warehouse  # noqa: E402
+import gen_warehouse
+from bench_common import machine_line
 
-from lpmav import lp, mission, plan, sim  # noqa: E402
-from lpmav.control import Controller  # noqa: E402
-from lpmav.gains import CellGains, CellMargins, GainTable  # noqa: E402
+from lpmav import lp, mission, plan, sim
+from lpmav.control import Controller
+from lpmav.gains import CellMargins, GainTable
 
 
-def neighbour_landmarks(path: Path) -> GainTable:
-    """The mission's table re-planned with each cell's landmarks = its vertices and its
-    neighbours' vertices (the LP takes any landmarks; lp.md)."""
+def neighbour_landmarks(path: Path, rings: int = 1) -> GainTable:
+    """The mission's table re-planned with each cell's landmarks = its vertices and those of the
+    cells up to ``rings`` neighbours away (the LP takes any landmarks; lp.md)."""
     m = mission.load(path)
     result = plan.plan(m)
     dec, routing, params = result.decomposition, result.routing, plan.lp_params(m)
     cells = []
     for i, (spec, cell) in enumerate(zip(plan.cell_specs(dec, routing), result.table.cells)):
         ids = list(dec.landmark_ids[i])
-        for n in dec.neighbors[i]:
-            if n is not None:
-                ids += [k for k in dec.landmark_ids[n] if k not in ids]
+        near, frontier = {i}, {i}
+        for _ in range(rings):
+            frontier = {n for c in frontier for n in dec.neighbors[c] if n is not None} - near
+            near |= frontier
+        for n in sorted(near - {i}):
+            ids += [k for k in dec.landmark_ids[n] if k not in ids]
         spec = replace(spec, landmarks=tuple(dec.landmarks[k] for k in ids))
         sol = lp.solve_cell(spec, params, i)
         cells.append(replace(cell, landmark_ids=tuple(ids), K1=sol.K1, K2=sol.K2, S_b=sol.S_b,
@@ -63,7 +68,8 @@ def tables(tmp: Path) -> dict[str, GainTable]:
                                                          auto=True)), encoding="utf-8")
     return {"building (4 landmarks)": plan.plan(mission.load(building)).table,
             "warehouse auto (3-8)": plan.plan(mission.load(wh)).table,
-            "building, neighbours' landmarks too": neighbour_landmarks(building)}
+            "building, neighbours' landmarks too": neighbour_landmarks(building),
+            "building, two rings of neighbours": neighbour_landmarks(building, rings=2)}
 
 
 def flights(table: GainTable, seconds: float, period_s: float) -> list[list[dict[int, Any]]]:
@@ -137,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
             label = "all" if m == "all" else ("lost" if m == "0" else m)
             print(f"{name:<38}{label:>10}{s['n']:>9}{s['median_us']:>11.1f}{s['p99_us']:>9.1f}"
                   f"{s['max_us']:>9.1f}")
-    print(f"gc enabled: {gc.isenabled()}; Python {sys.version.split()[0]}")
+    print(f"gc enabled: {gc.isenabled()}; {args.rate:g} Hz, {args.seconds:g} flight s per table, "
+          f"{args.repeat} passes; {machine_line()}")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1) + "\n")
     return 0

@@ -26,8 +26,15 @@ import numpy as np
 from lpmav import mission as mission_mod
 from lpmav import plan as plan_mod
 from lpmav.gains import FaceExit, GainTable
-from lpmav.lp import (STAGE2_TOL, CellSpec, LpParams, centred, l1_weights, robust_constraints,
-                      state_polytope)
+from lpmav.lp import (
+    STAGE2_TOL,
+    CellSpec,
+    LpParams,
+    centred,
+    l1_weights,
+    robust_constraints,
+    state_polytope,
+)
 
 
 @dataclass(frozen=True)

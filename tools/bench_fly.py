@@ -1,7 +1,8 @@
 """Benchmark of the onboard loop: fix-to-setpoint latency and setpoint period jitter of ``lpmav fly``
 against the mock autopilot on loopback.
 
-    python tools/bench_fly.py                       # building mission, 50 Hz loop, 50 Hz fixes, 3 flights
+    python tools/bench_fly.py --flights 1           # one flight, about 50 s
+    python tools/bench_fly.py                       # building, 50 Hz loop and fixes, 3 flights
     python tools/bench_fly.py --flights 5 --rate 50 --fix-rate 50 --json fly.json
 
 Each flight: ``python -m sitl_mock`` (real time, ``--speedup 1``) sends to a UDP relay in this
@@ -17,13 +18,21 @@ Figures, over the mission loop (the setpoints ``SET_POSITION_TARGET_LOCAL_NED`` 
 - fix-to-setpoint, log: the same from lpmav's own log (receive to send);
 - fix age at the step: the youngest fix a step used, from ``/lpmav/fixes`` (time from a fix's
   arrival to the step that used it);
-- period jitter: setpoint interval minus the period, on the wire and in the log.
+- period jitter: |setpoint interval minus the period|, on the wire and in the log;
+- lpmav's own loop statistics (its ``loop`` line): how late each tick started, and its work from
+  tick start to the setpoint sent and recorded (log-spaced histogram: quantiles within 26 %).
+
+The loop is clocked by its own timer, not by the fixes: with fixes at the loop rate and no common
+clock, the newest fix is on average half a period old when a tick reads it, whatever the work
+costs. The ``all`` column pools the samples of every flight.
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
+import re
 import select
 import socket
 import statistics
@@ -38,6 +47,10 @@ from typing import Any
 from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+
+from bench_common import gains_for, machine_line
+
 SETPOINT, LANDING_TARGET = 84, 149
 
 
@@ -116,7 +129,7 @@ def fly(gains: Path, world: Path, rate: float, fix_rate: float, tmp: Path, k: in
     try:
         fly_proc = subprocess.run([sys.executable, "-m", "lpmav", "fly", str(gains), "--link",
                                    f"udp:127.0.0.1:{lpmav_port}", "--rate", f"{rate:g}",
-                                   "--on-goal", "land", "--log", str(log)], cwd=ROOT,
+                                   "--on-goal", "land", "--log", str(log)], cwd=ROOT, check=False,
                                   capture_output=True, text=True, timeout=timeout_s)
     finally:
         mock.terminate()
@@ -192,10 +205,10 @@ def analyse(records: list[tuple[int, str, int]], log: dict[str, list[Any]],
     wire_sp = mission_setpoints([t for t, d, i in records if d == "to mock" and i == SETPOINT],
                                 period_ns)
     log_sp = mission_setpoints(log["out_sp"], period_ns)
-    jit_wire = [(b - a - period_ns) / 1e6 for a, b in zip(wire_sp, wire_sp[1:])]
-    jit_log = [(b - a - period_ns) / 1e6 for a, b in zip(log_sp, log_sp[1:])]
+    jit_wire = [(b - a - period_ns) / 1e6 for a, b in itertools.pairwise(wire_sp)]
+    jit_log = [(b - a - period_ns) / 1e6 for a, b in itertools.pairwise(log_sp)]
     bursts = [t for k, t in enumerate(wire_fix) if k == 0 or t - wire_fix[k - 1] > 2_000_000]
-    fix_period = [(b - a) / 1e6 for a, b in zip(bursts, bursts[1:])]
+    fix_period = [(b - a) / 1e6 for a, b in itertools.pairwise(bursts)]
     return {
         "setpoints": len(wire_sp),
         "fix_burst_interval_ms": stats(fix_period),
@@ -206,7 +219,26 @@ def analyse(records: list[tuple[int, str, int]], log: dict[str, list[Any]],
         "jitter_wire_ms": stats([abs(j) for j in jit_wire]),
         "jitter_log_ms": stats([abs(j) for j in jit_log]),
         "interval_wire_ms": stats([j + 1e3 / rate for j in jit_wire]),
+        "_raw": {"fix_to_setpoint_wire_ms": newest_before(wire_fix, wire_sp),
+                 "fix_to_setpoint_log_ms": newest_before(log["in_fix"], log_sp),
+                 "fix_age_at_step_ms": [1e3 * a for a in log["ages"] if a is not None],
+                 "jitter_wire_ms": [abs(j) for j in jit_wire],
+                 "jitter_log_ms": [abs(j) for j in jit_log],
+                 "fix_burst_interval_ms": fix_period, "fix_burst_span_ms": _spans(wire_fix)},
     }
+
+
+LOOP_LINE = re.compile(r"\(max ([\d.]+) ms late, p99 ([\d.]+) ms\); work p50 ([\d.]+) ms, p99 "
+                       r"([\d.]+) ms, max ([\d.]+) ms")
+
+
+def loop_line(output: str) -> dict[str, float]:
+    """lpmav's own ``loop`` summary (ms): tick lateness p99/max, work p50/p99/max."""
+    m = LOOP_LINE.search(output)
+    if m is None:
+        return {}
+    keys = ("late_max_ms", "late_p99_ms", "work_p50_ms", "work_p99_ms", "work_max_ms")
+    return dict(zip(keys, map(float, m.groups())))
 
 
 def _spans(fix_times: list[int]) -> list[float]:
@@ -231,12 +263,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=240.0, help="seconds per flight")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    args.gains = gains_for(args.gains)
     results = []
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as d:
         for k in range(args.flights):
-            records, log, _ = fly(args.gains, args.world, args.rate, args.fix_rate, Path(d), k,
-                                  args.timeout)
+            records, log, output = fly(args.gains, args.world, args.rate, args.fix_rate, Path(d),
+                                       k, args.timeout)
             r = analyse(records, read_log(log), args.rate)
+            r["loop"] = loop_line(output)
             r["load"] = os.getloadavg()[0]
             results.append(r)
             print(f"flight {k}: {r['setpoints']} setpoints; fix-to-setpoint wire median "
@@ -246,15 +281,24 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr, flush=True)
     keys = ["fix_to_setpoint_wire_ms", "fix_to_setpoint_log_ms", "fix_age_at_step_ms",
             "jitter_wire_ms", "jitter_log_ms", "fix_burst_interval_ms", "fix_burst_span_ms"]
-    print(f"{'figure (ms)':<26}" + "".join(f"{'flight ' + str(k):>22}" for k in
-                                            range(len(results))))
+    pooled = {key: stats([x for r in results for x in r["_raw"][key]]) for key in keys}
+    print(f"{'figure (ms)':<26}{'all':>22}" + "".join(f"{'flight ' + str(k):>22}" for k in
+                                                      range(len(results))))
     for key in keys:
         cells = [f"{r[key]['median']:.2f} / {r[key]['p99']:.2f} / {r[key]['max']:.1f}"
-                 for r in results]
+                 for r in [pooled, *results]]
         print(f"{key:<26}" + "".join(f"{c:>22}" for c in cells))
-    print("(median / p99 / max per flight)")
+    for key in ("late_p99_ms", "late_max_ms", "work_p50_ms", "work_p99_ms", "work_max_ms"):
+        cells = [f"{r['loop'][key]:.2f}" if key in r["loop"] else "-" for r in results]
+        print(f"{'loop ' + key:<26}{'':>22}" + "".join(f"{c:>22}" for c in cells))
+    print(f"(median / p99 / max; loop: lpmav's own histogram); {args.rate:g} Hz loop, "
+          f"{args.fix_rate:g} Hz fixes; load before {load_before[0]:.2f}, after each flight "
+          + ", ".join(f"{r['load']:.2f}" for r in results))
+    print(machine_line())
     if args.json:
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
+        for r in results:
+            r.pop("_raw")
+        args.json.write_text(json.dumps({"all": pooled, "flights": results}, indent=1) + "\n")
     return 0
 
 

@@ -35,10 +35,14 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+
+from bench_common import gains_for, machine_line
+
 from lpmav import gains, log, sim
 from lpmav.control import Command
 
-ROOT = Path(__file__).resolve().parent.parent
 T0 = 1_700_000_000_000_000_000
 
 Step = tuple[dict[int, tuple[float, float]], Command, tuple[float, float], tuple[float, float]]
@@ -232,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.child:
         child(args.child[0], args.child[1], float(args.child[2]))
         return 0
+    args.gains = gains_for(args.gains)
     table = gains.load(args.gains)
     with tempfile.TemporaryDirectory() as d:
         result = bench_cost(table, args.minutes, args.rate, Path(d))
@@ -261,6 +266,7 @@ def report(r: dict[str, Any], name: str) -> str:
         k = r["kill"]
         lines.append(f"SIGKILL x{k['kills']}: lost median {k['median_lost_s']:.3f} s, "
                      f"max {k['max_lost_s']:.3f} s of the newest data")
+    lines.append(machine_line())
     return "\n".join(lines)
 
 

@@ -1,7 +1,8 @@
 """Benchmark of the planner: whole ``lpmav plan`` time on warehouse floors, split by stage, against
 the sum of HiGHS's own solve times, against cvxpy, and its peak memory.
 
-    python tools/bench_plan.py                                  # 16, 100, 1000, 10000 explicit cells
+    python tools/bench_plan.py --quick                          # 16, 100, 1000 cells once (~15 s)
+    python tools/bench_plan.py --cvxpy 200                      # 16 ... 10000 explicit cells
     python tools/bench_plan.py --sizes 1000 10000 --auto        # cells: auto
     python tools/bench_plan.py --sizes 1000 --order 2 --repeat 5
     python tools/bench_plan.py --sizes 10000 --jobs 2           # LPs in two processes
@@ -12,7 +13,11 @@ plan`` (wall time from process start to exit, and its peak RSS), and ``--repeat`
 process, stage by stage: load (read and check the mission), decompose, route, LP build (rows and
 matrices), LP solve (the HiGHS calls of every cell), LP check (certificates, slacks, margins), the
 rest of the LP stage (exit fallbacks, the table), write. Medians are reported. ``HiGHS`` is the sum
-of HiGHS's own run times; ``total/HiGHS`` is the in-process total over it.
+of HiGHS's own run times. Ratios over it: ``plan/HiGHS`` (decompose + route + LPs: what
+``lpmav.plan.plan`` does), ``total/HiGHS`` (in-process, load to write) and ``CLI/HiGHS`` (the
+whole ``lpmav plan`` process, interpreter start included). ``ms/cell`` of the in-process total
+shows whether time grows linearly. With ``--jobs N`` and a CLI without ``--jobs``, the fresh-process
+runs call ``lpmav.plan.plan(jobs=N)`` from ``python -c`` instead (said so in the output).
 
 The cvxpy comparison (``tools/bench_cvxpy.py``) solves the same cells, with the exits lpmav chose,
 one cvxpy problem per cell and stage; with more cells than ``--cvxpy``, the first that many are
@@ -23,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -37,9 +41,10 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
-import gen_warehouse  # noqa: E402
+import gen_warehouse
+from bench_common import machine
 
-from lpmav import gains, mission, plan  # noqa: E402
+from lpmav import gains, mission, plan
 
 
 def floor(directory: Path, cells: int, *, auto: bool, order: int) -> Path:
@@ -50,17 +55,38 @@ def floor(directory: Path, cells: int, *, auto: bool, order: int) -> Path:
     return path
 
 
-def cli_run(path: Path, out: Path) -> tuple[float, float]:
+PLAN_JOBS = ("import sys; from lpmav import gains, mission, plan; gains.save(plan.plan("
+             "mission.load(sys.argv[1]), jobs=int(sys.argv[3])).table, sys.argv[2])")
+
+
+def cli_has_jobs() -> bool:
+    """Whether ``lpmav plan`` takes ``--jobs``."""
+    out = subprocess.run([sys.executable, "-m", "lpmav", "plan", "--help"], capture_output=True,
+                         text=True, check=False).stdout
+    return "--jobs" in out
+
+
+def cli_command(path: Path, out: Path, jobs: int) -> list[str]:
+    """The fresh-process command: ``lpmav plan``, or ``plan.plan(jobs=N)`` if it has no --jobs."""
+    if jobs == 1:
+        return [sys.executable, "-m", "lpmav", "plan", str(path), "-o", str(out), "-q"]
+    if cli_has_jobs():
+        return [sys.executable, "-m", "lpmav", "plan", str(path), "-o", str(out), "-q",
+                "--jobs", str(jobs)]
+    return [sys.executable, "-c", PLAN_JOBS, str(path), str(out), str(jobs)]
+
+
+def cli_run(path: Path, out: Path, jobs: int = 1) -> tuple[float, float]:
     """``python -m lpmav plan`` in a fresh process: (wall seconds, peak RSS MiB).
 
     The peak comes from ``/usr/bin/time``: a child forked from this (large) process would
-    report this process's size as its own.
+    report this process's size as its own. With ``jobs > 1`` it is the parent's peak only.
     """
     stats = out.with_suffix(".time")
     started = time.perf_counter()
-    proc = subprocess.run(["/usr/bin/time", "-f", "%M", "-o", str(stats), sys.executable, "-m",
-                           "lpmav", "plan", str(path), "-o", str(out), "-q"],
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(["/usr/bin/time", "-f", "%M", "-o", str(stats),
+                           *cli_command(path, out, jobs)],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False)
     wall = time.perf_counter() - started
     if proc.returncode != 0:
         raise RuntimeError(f"lpmav plan {path.name} failed: {proc.stderr}")
@@ -89,6 +115,7 @@ def cvxpy_run(path: Path, limit: int) -> dict[str, float]:
 
     specs, params, table = bench_cvxpy.planned_cells(path)
     n = min(limit, len(specs))
+    bench_cvxpy.solve_all(specs[:1], params)  # untimed: cvxpy's first problem pays for its imports
     started = time.perf_counter()
     results = bench_cvxpy.solve_all(specs[:n], params)
     wall = time.perf_counter() - started
@@ -97,62 +124,49 @@ def cvxpy_run(path: Path, limit: int) -> dict[str, float]:
             "max_rel_diff": bench_cvxpy.check(results, table, range(n))}
 
 
-def machine() -> dict[str, str]:
-    """CPU, cores, Python and library versions."""
-    import highspy
-    import numpy
-    import scipy
-    import shapely
-
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    versions = {"numpy": numpy.__version__, "scipy": scipy.__version__,
-                "shapely": shapely.__version__, "highspy": _version("highspy", highspy)}
-    try:
-        import cvxpy
-        versions["cvxpy"] = cvxpy.__version__
-    except ImportError:
-        pass
-    return {"cpu": cpu, "cores": str(os.cpu_count()), "python": platform.python_version(),
-            "load": " ".join(f"{x:.2f}" for x in os.getloadavg()),
-            **versions}
-
-
-def _version(name: str, module: object) -> str:
-    from importlib.metadata import version
-    try:
-        return version(name)
-    except Exception:  # noqa: BLE001 - a version string is a nicety
-        return str(getattr(module, "__version__", "?"))
-
-
 def report(rows: list[dict[str, Any]], info: dict[str, str]) -> str:
-    """A markdown table of the medians."""
-    head = ("| floor | cells | `lpmav plan` wall s | peak RSS MiB | in-process total s | load | "
-            "decompose | route | LP build | LP solve | LP check | LP rest | write | HiGHS s | "
-            "total/HiGHS | ms/cell | cvxpy s | cvxpy/lpmav LPs | cvxpy/lpmav total |")
-    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    """Markdown tables of the medians: stages, then ratios and targets."""
+    jobs = int(info.get("jobs", "1"))
+    head = ("| floor | cells | load | decompose | route | LP build | LP solve | LP check | "
+            "LP other | LP stage | write | in-process total | HiGHS sum | `lpmav plan` wall | "
+            "peak RSS MiB |")
+    lines = ["seconds, median of the runs" + (
+        f"; with --jobs {jobs}, LP build/solve/check and HiGHS are summed over the processes, "
+        "LP stage is wall time" if jobs > 1 else ""), "", head,
+        "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        s = r["median"]
+        other = f"{s['lp_rest']:.3f}" if jobs == 1 else "-"
+        lines.append(
+            f"| {r['floor']} | {s['cells']:.0f} | {s['load']:.3f} | {s['decompose']:.3f} | "
+            f"{s['route']:.3f} | {s['lp_build']:.3f} | {s['lp_solve']:.3f} | {s['lp_check']:.3f} | "
+            f"{other} | {s['lp']:.3f} | {s['write']:.3f} | {s['total']:.3f} | {s['highs']:.3f} | "
+            + (f"{r['cli_wall']:.2f} | {r['cli_rss']:.0f} |" if r["cli_wall"] else "- | - |"))
+    head = ("| floor | cells | ms/cell (in-process) | ms/cell (CLI) | plan/HiGHS | total/HiGHS | "
+            "CLI/HiGHS | cvxpy cells timed | cvxpy ms/cell | cvxpy s (floor) | cvxpy/lpmav LPs | "
+            "cvxpy/lpmav total | cvxpy max rel. diff |")
+    lines += ["", head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         s = r["median"]
         cv = r.get("cvxpy")
-        cvx = (f"{cv['scaled']:.1f}{'*' if cv['cells'] < cv['of'] else ''} | "
-               f"{cv['scaled'] / s['lp']:.0f}x | {cv['scaled'] / s['total']:.0f}x") if cv else "- | - | -"
+        plan_s = s["decompose"] + s["route"] + s["lp"]
+        cvx = "- | - | - | - | - | -"
+        if cv:
+            star = "*" if cv["cells"] < cv["of"] else ""
+            cvx = (f"{cv['cells']} of {cv['of']} | {1e3 * cv['wall'] / cv['cells']:.1f} | "
+                   f"{cv['scaled']:.1f}{star} | {cv['scaled'] / s['lp']:.0f}x | "
+                   f"{cv['scaled'] / s['total']:.0f}x | {cv['max_rel_diff']:.1g}")
+        cli = (f"{1e3 * r['cli_wall'] / s['cells']:.2f}", f"{r['cli_wall'] / s['highs']:.2f}")
+        cli = cli if r["cli_wall"] else ("-", "-")
         lines.append(
-            f"| {r['floor']} | {s['cells']:.0f} | {r['cli_wall']:.2f} | {r['cli_rss']:.0f} | "
-            f"{s['total']:.2f} | {s['load']:.2f} | {s['decompose']:.2f} | {s['route']:.2f} | "
-            f"{s['lp_build']:.2f} | {s['lp_solve']:.2f} | {s['lp_check']:.2f} | {s['lp_rest']:.2f} | "
-            f"{s['write']:.2f} | {s['highs']:.2f} | {s['total'] / s['highs']:.2f} | "
-            f"{1e3 * s['total'] / s['cells']:.2f} | {cvx} |")
+            f"| {r['floor']} | {s['cells']:.0f} | {1e3 * s['total'] / s['cells']:.2f} | "
+            f"{cli[0]} | {plan_s / s['highs']:.2f} | {s['total'] / s['highs']:.2f} | {cli[1]} | "
+            f"{cvx} |")
     lines.append("")
     lines.append("machine: " + ", ".join(f"{k} {v}" for k, v in info.items()))
     if any(r.get("cvxpy", {}).get("cells", 0) < r.get("cvxpy", {}).get("of", 0) for r in rows):
-        lines.append("`*`: cvxpy timed on the first cells of the floor and scaled to all of them")
+        lines.append("`*`: cvxpy timed on the first cells of the floor and scaled to all of them "
+                     "(its time per cell does not depend on the floor's size)")
     return "\n".join(lines)
 
 
@@ -168,15 +182,23 @@ def main(argv: list[str] | None = None) -> int:
                    help="also time cvxpy on up to N cells of each floor")
     p.add_argument("--no-cli", action="store_true", help="skip the fresh-process runs")
     p.add_argument("--json", type=Path, help="also write the results as JSON")
+    p.add_argument("--quick", action="store_true",
+                   help="16, 100 and 1000 cells, once each, cvxpy on 50 cells")
     args = p.parse_args(argv)
+    if args.quick:
+        args.sizes, args.repeat, args.cvxpy = [16, 100, 1000], 1, args.cvxpy or 50
+    load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())
     rows = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
+        # untimed: the first plan in a process pays for lazy imports and HiGHS's start-up
+        in_process(floor(tmp, 16, auto=args.auto, order=args.order), tmp / "warm.json", 1)
         for n in args.sizes:
             path = floor(tmp, n, auto=args.auto, order=args.order)
             out = tmp / "out.gains.json"
             runs = [in_process(path, out, args.jobs) for _ in range(args.repeat)]
-            cli = [(0.0, 0.0)] if args.no_cli else [cli_run(path, out) for _ in range(args.repeat)]
+            cli = ([(0.0, 0.0)] if args.no_cli
+                   else [cli_run(path, out, args.jobs) for _ in range(args.repeat)])
             row: dict[str, Any] = {
                 "floor": path.stem, "runs": runs, "cli": cli,
                 "median": {k: statistics.median(r[k] for r in runs) for k in runs[0]},
@@ -189,7 +211,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"{row['cli_wall']:.2f} s, in-process {row['median']['total']:.2f} s, HiGHS "
                   f"{row['median']['highs']:.2f} s", file=sys.stderr, flush=True)
     info = machine()
+    info["load before"] = load_before
     info["jobs"] = str(args.jobs)
+    info["repeat"] = str(args.repeat)
+    if args.jobs > 1 and not args.no_cli and not cli_has_jobs():
+        info["fresh-process runs"] = "plan.plan(jobs=N) via python -c (lpmav plan has no --jobs)"
     print(report(rows, info))
     if args.json:
         args.json.write_text(json.dumps({"machine": info, "rows": rows}, indent=1) + "\n")

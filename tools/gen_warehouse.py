@@ -10,6 +10,7 @@ vertex a corner of all its cells); the goal is in the middle of the far corner c
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 from pathlib import Path
 
@@ -45,7 +46,8 @@ def warehouse(p: int, *, auto: bool, order: int = 1) -> dict:
         data["map"]["max_cell_size"] = 4.0
     else:
         data["map"]["cells"] = [[[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
-                                for y0, y1 in zip(xs, xs[1:]) for x0, x1 in zip(xs, xs[1:])
+                                for y0, y1 in itertools.pairwise(xs)
+                                for x0, x1 in itertools.pairwise(xs)
                                 if (x0, y0) not in pillar_set]
     # the goal in the middle of the far corner's aisle cell (the planner makes it a vertex)
     data["objective"] = {"goal": [side - margin / 2, side - margin / 2]}
