@@ -63,6 +63,16 @@ class FlyOptions:
     reject_report_s: float = 10.0
 
 
+#: The loop's phase lock: ticks drift toward PHASE_LAG_S after the newest fix's arrival, by at
+#: most PHASE_STEP_S a tick (so the setpoint period moves by no more than that), PHASE_GAIN of the
+#: error at a time. A fix source that runs at the loop's rate is then used within about a
+#: millisecond of its arrival, not up to a period later.
+PHASE_LAG_S = 0.0005
+PHASE_STEP_S = 0.00025
+PHASE_GAIN = 0.3
+#: When the fixes have come every period and this period's are late, the tick waits this long
+#: for them (a jitter the setpoint period can afford) rather than use the previous period's.
+FIX_WAIT_S = 0.0015
 #: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
 #: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
@@ -84,6 +94,22 @@ class Outcome:
     reason: str
 
 
+def _phase_step(lag_s: float, period_s: float, locked: bool) -> float | None:
+    """How far to move the next tick (s, + later) given how long after the newest fix this
+    tick was due (negative: the fix came later, while the tick waited for it): toward
+    PHASE_LAG_S after the fixes, the shorter way round the period. Once, when fixes start
+    coming every period, the whole way (one irregular period, as at the start); then by at most
+    PHASE_STEP_S a tick. None: no fix in the last period, not locked."""
+    if not -2 * FIX_WAIT_S <= lag_s < period_s:  # no fix in the last period: nothing to lock to
+        return None
+    error = lag_s - PHASE_LAG_S
+    if error > period_s / 2:  # the fixes come just after our ticks: wait for them instead
+        error -= period_s
+    if not locked:
+        return -error
+    return -max(-PHASE_STEP_S, min(PHASE_STEP_S, PHASE_GAIN * error))
+
+
 class Recorder(Protocol):
     """What the loop records (lpmav.log.Recorder implements it)."""
 
@@ -96,6 +122,7 @@ class Recorder(Protocol):
               velocity_enu: tuple[float, float, float], attitude_rpy: tuple[float, float, float],
               mode: str, armed: bool) -> None: ...
     def event(self, t_ns: int, kind: str, text: str, level: str = "info") -> None: ...
+    def flush_if_due(self) -> None: ...
 
 
 class Aborted(Exception):
@@ -162,6 +189,7 @@ class Flight:
         self._goal_id = (table.landmarks.index(table.objective.point) if isinstance(
             table.objective, GoalObjective) and table.objective.point in table.landmarks else None)
         self.gate = FixGate(options.gate)
+        self._fix_rx = -math.inf  # when the newest accepted fix arrived (the loop's clock)
         self.loop = LoopStats(self.period_s, window_s=LOOP_WINDOW_S)
         self.fix_source = options.fix_source
         self._rejects: dict[str, int] = {}  # reason -> refused since the last report
@@ -344,9 +372,17 @@ class Flight:
         laps = _LapCounter(self._cycle)
         last_cell: int | None = None
         self.streaming = False  # from here every setpoint is the loop's own
+        last_tick = -math.inf
+        locked = False  # the ticks' phase follows the fixes' (see _phase_step)
         while True:
             self._pump_to(next_t, stream=False)
+            if last_tick - self._fix_rx < period and self._fix_rx <= last_tick:
+                # the fixes came every period, and this period's are late: wait a little
+                since = last_tick
+                self._pump_to(next_t + FIX_WAIT_S, stream=False,
+                              stop=lambda: self._fix_rx > since)
             now = self.clock()
+            last_tick = now
             due = next_t
             next_t += period
             if next_t < now:  # we overran: skip the missed ticks rather than burst
@@ -367,6 +403,11 @@ class Flight:
             if (window := self.loop.tick(now, now - due, self.clock() - now)) is not None \
                     and self.rec is not None:
                 self.rec.event(time.time_ns(), "loop", window)
+            if self.rec is not None:
+                self.rec.flush_if_due()  # here, just after a setpoint: never just before one
+            step = _phase_step(due - self._fix_rx, period, locked)
+            locked = step is not None
+            next_t += step or 0.0
             if cmd.cell != last_cell and cmd.cell is not None:
                 self._event("cell", f"cell {cmd.cell}" + (f" (from {last_cell})"
                                                           if last_cell is not None else ""))
@@ -521,9 +562,13 @@ class Flight:
         """Process messages for a while."""
         self._pump_to(self.clock() + duration_s)
 
-    def _pump_to(self, deadline: float, *, stream: bool = True) -> None:
+    def _pump_to(self, deadline: float, *, stream: bool = True,
+                 stop: Callable[[], bool] | None = None) -> None:
+        """Handle what arrives until ``deadline`` (or until ``stop()`` holds)."""
         while True:
             self._handle_all()
+            if stop is not None and stop():
+                return
             now = self.clock()
             if now - self.last_heartbeat_sent >= 1.0:
                 self.link.heartbeat()
@@ -533,7 +578,7 @@ class Flight:
             left = deadline - now
             if left <= 0:
                 return
-            self.link.wait_readable(min(left, 0.05))
+            self.link.wait_readable(min(left, 0.05 if stop is None else 0.0002))
 
     def _pump_until(self, done: Callable[[], bool], timeout_s: float) -> None:
         deadline = self.clock() + timeout_s
@@ -688,6 +733,8 @@ class Flight:
                               velocity=velocity)
         if why is not None:
             self.link.reject(why)
+        else:
+            self._fix_rx = now
 
     # --- what was refused ----------------------------------------------------------------------
 

@@ -749,10 +749,23 @@ class Recorder:
             try:
                 self._writer.add_message(self._ch[topic], t_ns, data, t_ns, seq)
                 now = self._clock()
-                if now - self._flushed_at >= self._flush_ns or now < self._flushed_at:
+                # with flush_if_due called by its owner, flush here only when it is overdue
+                due = self._flush_ns * (2 if self._paced else 1)
+                if now - self._flushed_at >= due or now < self._flushed_at:
                     self.flush()
             except OSError as e:
                 self._fail(e)
+
+    def flush_if_due(self) -> None:
+        """Flush now if ``flush_interval_s`` has passed. A caller with a deadline (the onboard
+        loop, just after sending a setpoint) calls this so that flushes happen when it can
+        afford them; from the first call on, writes flush by themselves only when overdue."""
+        self._paced = True
+        now = self._clock()
+        if now - self._flushed_at >= self._flush_ns or now < self._flushed_at:
+            self.flush()
+
+    _paced = False
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything written to the OS (no fsync)."""

@@ -202,9 +202,13 @@ def analyse(records: list[tuple[int, str, int]], log: dict[str, list[Any]],
             rate: float) -> dict[str, Any]:
     period_ns = int(1e9 / rate)
     wire_fix = [t for t, d, i in records if d == "to lpmav" and i == LANDING_TARGET]
-    wire_sp = mission_setpoints([t for t, d, i in records if d == "to mock" and i == SETPOINT],
-                                period_ns)
-    log_sp = mission_setpoints(log["out_sp"], period_ns)
+    # the mission loop's setpoints: from its first control step to its last (the climb's and
+    # the hold's hover stream are not computed from fixes); wire and log share time.time_ns
+    first, last = (min(log["steps"]), max(log["steps"]) + period_ns) if log["steps"] else (0, 0)
+    wire_sp = mission_setpoints([t for t, d, i in records if d == "to mock" and i == SETPOINT
+                                 and first - period_ns <= t <= last], period_ns)
+    log_sp = mission_setpoints([t for t in log["out_sp"] if first - period_ns <= t <= last],
+                               period_ns)
     jit_wire = [(b - a - period_ns) / 1e6 for a, b in itertools.pairwise(wire_sp)]
     jit_log = [(b - a - period_ns) / 1e6 for a, b in itertools.pairwise(log_sp)]
     bursts = [t for k, t in enumerate(wire_fix) if k == 0 or t - wire_fix[k - 1] > 2_000_000]
