@@ -6,10 +6,12 @@ mission. Positions are ENU metres in the mission frame.
 """
 from __future__ import annotations
 
+import contextlib
 import difflib
+import gc
 import math
 import re
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,7 +122,21 @@ def load(path: str | Path) -> Mission:
         raise MissionError(source, "", f"not UTF-8 text ({e.reason} at byte {e.start})") from None
     except OSError as e:
         raise MissionError(source, "", e.strerror or str(e)) from None
-    return parse(parse_yaml(text, source), source=source)
+    with _gc_paused():
+        return parse(parse_yaml(text, source), source=source)
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Pause the cycle collector: a large floor is hundreds of thousands of small lists, none in
+    a cycle, and the collector's passes over them cost a third of the load (superlinearly)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def parse_yaml(text: str, source: str) -> object:
