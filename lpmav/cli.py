@@ -368,7 +368,7 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
               f"median {statistics.median(walls):.3f} m")
     if exits:
         slow = max((c for c in cells if c.margins and c.margins.exit_time_s),
-                   key=lambda c: c.margins.exit_time_s or 0.0)
+                   key=lambda c: (c.margins.exit_time_s if c.margins else None) or 0.0)
         print(f"longest certified time to leave a cell: {max(exits):.1f} s (cell {slow.id})")
     stalled = [c.id for c in cells if c.margins and c.margins.progress_m is not None
                and c.S_l > -1e-6]

@@ -20,15 +20,17 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from . import frames
 from .control import Command, Controller
 from .fixgate import FixGate, GateOptions
 from .gains import GainTable, GoalExit, GoalObjective, PatrolObjective
-from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mav, mode_name
+from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mode_name
 from .loopstats import LoopStats
 
 Say = Callable[[str], None]
@@ -73,6 +75,9 @@ PHASE_GAIN = 0.3
 #: When the fixes have come every period and this period's are late, the tick waits this long
 #: for them (a jitter the setpoint period can afford) rather than use the previous period's.
 FIX_WAIT_S = 0.0015
+#: Arm-and-takeoff rounds on ArduPilot when it disarms on the ground (DISARM_DELAY) before a
+#: takeoff command gets through a lossy link.
+TAKEOFF_ROUNDS = 3
 #: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
 #: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
@@ -113,15 +118,15 @@ def _phase_step(lag_s: float, period_s: float, locked: bool) -> float | None:
 class Recorder(Protocol):
     """What the loop records (lpmav.log.Recorder implements it)."""
 
-    def fixes(self, t_ns: int, fixes: dict[int, tuple[float, float]],
-              ages_s: dict[int, float]) -> None: ...
-    def control(self, t_ns: int, inputs_fixes: dict[int, tuple[float, float]],
-                inputs_velocity: tuple[float, float] | None, cmd: Command,
-                sent: tuple[float, float, float] | None) -> None: ...
-    def state(self, t_ns: int, position_enu: tuple[float, float, float],
-              velocity_enu: tuple[float, float, float], attitude_rpy: tuple[float, float, float],
-              mode: str, armed: bool) -> None: ...
-    def event(self, t_ns: int, kind: str, text: str, level: str = "info") -> None: ...
+    def fixes(self, t_ns: int, fixes: Mapping[int, tuple[float, float]],
+              ages_s: Mapping[int, float], /) -> None: ...
+    def control(self, t_ns: int, fixes: Mapping[int, tuple[float, float]],
+                velocity: tuple[float, float] | None, cmd: Command,
+                sent: tuple[float, float, float] | None, /) -> None: ...
+    def state(self, t_ns: int, position_enu: Sequence[float], velocity_enu: Sequence[float],
+              attitude_rpy: Sequence[float], mode: str, armed: bool, /) -> None: ...
+    def event(self, t_ns: int, kind: str, text: str,
+              level: Literal["info", "warning", "error"] = "info", /) -> None: ...
     def flush_if_due(self) -> None: ...
 
 
@@ -287,10 +292,25 @@ class Flight:
             self._climb()
         else:
             self._request_mode(want, self.o.start_attempts)
-            self._arm()
-            self.flying = True
-            self._command_until(mav.MAV_CMD_NAV_TAKEOFF, lambda: self.link.takeoff(self.altitude_m),
-                                self._climbing, attempts=self.o.start_attempts)
+            for round_ in range(1, TAKEOFF_ROUNDS + 1):
+                self._arm()
+                self.flying = True
+                try:
+                    self._command_until(mav.MAV_CMD_NAV_TAKEOFF,
+                                        lambda: self.link.takeoff(self.altitude_m),
+                                        lambda: self._climbing() or not self.tm.armed,
+                                        attempts=self.o.start_attempts)
+                except Aborted:
+                    if self.tm.armed or self._climbing() or round_ == TAKEOFF_ROUNDS:
+                        raise
+                if self.tm.armed or self._climbing() or round_ == TAKEOFF_ROUNDS:
+                    break
+                # on a lossy link the takeoff may not get through before the autopilot's
+                # DISARM_DELAY disarms it on the ground: still on the ground, arm again
+                self.flying = False
+                self._event("start", f"the autopilot disarmed on the ground before the takeoff "
+                            f"got through; arming again ({round_ + 1}/{TAKEOFF_ROUNDS})",
+                            "warning")
             self._climb()
 
     def _wait_for_position(self) -> None:
@@ -773,7 +793,8 @@ class Flight:
 
     # --- output -------------------------------------------------------------------------------
 
-    def _event(self, kind: str, text: str, level: str = "info") -> None:
+    def _event(self, kind: str, text: str,
+               level: Literal["info", "warning", "error"] = "info") -> None:
         self.say(f"{kind}: {text}" if kind not in ("autopilot",) else f"autopilot says: {text}")
         if self.rec is not None and kind not in ("cell", "vehicle"):  # the recorder derives those
             self.rec.event(time.time_ns(), kind, text, level)

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 #: Histogram bin edges, seconds: 1 us to 100 s, 10 bins a decade.
-_EDGES = tuple(10.0 ** (k / 10.0) for k in range(-60, 21))
+_EDGES: tuple[float, ...] = tuple(10.0 ** (k / 10.0) for k in range(-60, 21))
 #: At most this many windows are kept (the oldest are merged in pairs beyond it).
 MAX_WINDOWS = 512
 
@@ -70,7 +70,7 @@ class Histogram:
         for k, c in enumerate(self.counts):
             seen += c
             if seen >= rank and c:
-                return _EDGES[k] if k < len(_EDGES) else math.inf
+                return float(_EDGES[k]) if k < len(_EDGES) else math.inf
         return _EDGES[-1]
 
 

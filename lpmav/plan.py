@@ -185,7 +185,7 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
                  for i, e in todo]
         ids = [i for i, _ in todo]
         outcomes = _solve(cells, params, ids, pool, progress if round_ == 0 else None, timing)
-        again = []
+        again: list[tuple[int, Exit]] = []
         for (i, exit_), o in zip(todo, outcomes):
             if isinstance(o, CellSolution) and o.violation > CERT_TOL:
                 o = SolverError(i, "certificate", f"gains that violate a constraint by "

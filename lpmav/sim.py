@@ -13,7 +13,7 @@ import copy
 import math
 import random
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -268,8 +268,7 @@ def simulate_many(table: GainTable, world: World, starts: Sequence[Point],
     """Every start, in order (each with its own seed offset)."""
     runs = []
     for i, s in enumerate(starts):
-        opts = SimOptions(**{**{f: getattr(options, f) for f in SimOptions.__slots__},  # type: ignore[attr-defined]
-                             "seed": options.seed + i})
+        opts = replace(options, seed=options.seed + i)
         runs.append(simulate(table, world, s, opts))
         if progress is not None:
             progress(i + 1, len(starts))
