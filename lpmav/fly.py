@@ -158,7 +158,8 @@ class Telemetry:
     boot_ms: dict[str, int] = field(default_factory=dict)  # newest time_boot_ms, by message
     rebooted: str | None = None
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
-    texts: list[str] = field(default_factory=list)
+    texts: list[str] = field(default_factory=list)  # the newest 20 STATUSTEXTs
+    text_count: int = 0  # STATUSTEXTs received in all
     rejected: dict[str, int] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
 
@@ -339,13 +340,15 @@ class Flight:
     def _arm(self) -> None:
         deadline = self.clock() + self.o.arm_timeout_s
         while not self.tm.armed:
+            texts_before = self.tm.text_count
             result = self._command_ack(mav.MAV_CMD_COMPONENT_ARM_DISARM, self.link.arm,
                                        accept_failure=True)
             if self.tm.armed or result == mav.MAV_RESULT_ACCEPTED:
                 self._pump_until(lambda: self.tm.armed, 2.0)
                 if self.tm.armed:
                     break
-            why = self.tm.texts[-1] if self.tm.texts else "no reason given"
+            # the autopilot's reason is a STATUSTEXT sent with the refusal, not an older one
+            why = self.tm.texts[-1] if self.tm.text_count > texts_before else "no reason given"
             if result not in (mav.MAV_RESULT_TEMPORARILY_REJECTED, mav.MAV_RESULT_DENIED,
                               mav.MAV_RESULT_FAILED, None, mav.MAV_RESULT_ACCEPTED):
                 raise Aborted(f"arming refused ({_result(result)}): {why}", recover=False)
@@ -700,6 +703,7 @@ class Flight:
         elif kind == "STATUSTEXT":
             text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
             self.tm.texts.append(text)
+            self.tm.text_count += 1
             del self.tm.texts[:-20]
             self._event("autopilot", text, "warning" if msg.severity <= 4 else "info")
 
