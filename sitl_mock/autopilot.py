@@ -9,6 +9,7 @@ texts and their own rules (PX4's offboard stream, ArduPilot's guided timeout).
 """
 from __future__ import annotations
 
+import abc
 import math
 import struct
 from dataclasses import dataclass, replace
@@ -59,7 +60,7 @@ class Param:
 Refusal = tuple[int, str]
 
 
-class Autopilot:
+class Autopilot(abc.ABC):
     """Common behaviour of both flavors; subclasses set the class attributes and the hooks."""
 
     autopilot_type: ClassVar[int]
@@ -97,53 +98,53 @@ class Autopilot:
 
     # --- flavor hooks ------------------------------------------------------------------------
 
+    @abc.abstractmethod
     def default_params(self) -> dict[str, Param]:
         """The parameters a ground station sees."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def decode_mode(self, base_mode: int, custom_mode: int, sub_mode: int) -> Mode | None:
         """The mode a DO_SET_MODE (param1..3) or SET_MODE asks for, or None if unknown."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def mode_refusal(self, mode: Mode, state: State) -> Refusal | None:
         """Why switching to ``mode`` is refused now (result, STATUSTEXT), or None."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def arm_refusal(self, state: State) -> Refusal | None:
         """Why arming is refused now (result, STATUSTEXT), or None."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def arm_denied(self) -> Refusal:
         """The refusal of a pre-arm check that keeps failing (``--deny-arm``)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def disarm_refusal(self, state: State) -> Refusal | None:
         """Why a normal (not forced) disarm is refused now, or None."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def takeoff(self, altitude: float, state: State) -> tuple[int, Out]:
         """Handle MAV_CMD_NAV_TAKEOFF (altitude NaN: the default); returns result and texts."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def accept_setpoint(self, setpoint: sp.Setpoint) -> None:
         """Take a decoded SET_POSITION_TARGET_LOCAL_NED."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def mode_setpoint(self, state: State) -> Target:
         """Target in the flavor's guided/offboard mode."""
-        raise NotImplementedError
 
     def failsafes(self, state: State) -> Out:
         """Flavor failsafes checked every step (PX4: offboard loss)."""
         return []
 
+    @abc.abstractmethod
     def disarm_delay_s(self) -> float | None:
         """How long an armed vehicle may sit on the floor before it disarms itself."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def text(self, event: str, mode: Mode | None = None) -> str:
         """The flavor's STATUSTEXT for an event ("armed", "landed", "mode", ...)."""
-        raise NotImplementedError
 
     # --- queries -----------------------------------------------------------------------------
 
@@ -286,13 +287,13 @@ class Autopilot:
         self.failsafe_since = None
         return [self._say(mavlink.MAV_SEVERITY_INFO, self.text(f"disarmed_{reason}"))]
 
+    @abc.abstractmethod
     def takeoff_speed(self) -> float:
         """Climb rate (m/s) of a takeoff."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def land_speed(self) -> float:
         """Descent rate (m/s) of LAND and of the end of RTL."""
-        raise NotImplementedError
 
     # --- messages in -------------------------------------------------------------------------
 
