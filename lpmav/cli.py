@@ -357,7 +357,8 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
     assert isinstance(result, PlanResult)
     t, cells = result.timings, result.table.cells
     walls = [c.margins.wall_m for c in cells if c.margins and c.margins.wall_m is not None]
-    exits = [c.margins.exit_time_s for c in cells if c.margins and c.margins.exit_time_s]
+    exits = [(c.margins.exit_time_s, c.id) for c in cells
+             if c.margins and c.margins.exit_time_s]
     print(f"{result.table.mission}: {len(cells)} cells, {len(result.table.landmarks)} landmarks, "
           f"order {result.table.order}; planned in {elapsed:.2f} s "
           f"(decompose {t.decompose_s:.2f}, route {t.route_s:.2f}, LPs {t.lp_s:.2f} of which "
@@ -367,9 +368,8 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
         print(f"certified fix-error margin at walls: min {min(walls):.3f} m (cell {worst}), "
               f"median {statistics.median(walls):.3f} m")
     if exits:
-        slow = max((c for c in cells if c.margins and c.margins.exit_time_s),
-                   key=lambda c: (c.margins.exit_time_s if c.margins else None) or 0.0)
-        print(f"longest certified time to leave a cell: {max(exits):.1f} s (cell {slow.id})")
+        longest, slow = max(exits)
+        print(f"longest certified time to leave a cell: {longest:.1f} s (cell {slow})")
     stalled = [c.id for c in cells if c.margins and c.margins.progress_m is not None
                and c.S_l > -1e-6]
     if stalled:
@@ -438,11 +438,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     from . import gains
-    from .fly import Flight, FlyOptions
-    from .link import Link
-
     from .fixgate import GateOptions
-    from .link import key_file_exposed, read_signing_key
+    from .fly import Flight, FlyOptions
+    from .link import Link, key_file_exposed, read_signing_key
 
     table = gains.load(args.gains)
     key = read_signing_key(args.signing_key) if args.signing_key is not None else None

@@ -160,7 +160,6 @@ class Telemetry:
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)  # the newest 20 STATUSTEXTs
     text_count: int = 0  # STATUSTEXTs received in all
-    rejected: dict[str, int] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
 
     @property
@@ -296,18 +295,19 @@ class Flight:
             for round_ in range(1, TAKEOFF_ROUNDS + 1):
                 self._arm()
                 self.flying = True
+                # on a lossy link the takeoff may not get through before the autopilot's
+                # DISARM_DELAY disarms it on the ground: then (and only then) arm again
+                again = round_ < TAKEOFF_ROUNDS
                 try:
                     self._command_until(mav.MAV_CMD_NAV_TAKEOFF,
                                         lambda: self.link.takeoff(self.altitude_m),
-                                        lambda: self._climbing() or not self.tm.armed,
+                                        lambda: not self.tm.armed or self._climbing(),
                                         attempts=self.o.start_attempts)
                 except Aborted:
-                    if self.tm.armed or self._climbing() or round_ == TAKEOFF_ROUNDS:
+                    if not (again and self._disarmed_on_ground()):
                         raise
-                if self.tm.armed or self._climbing() or round_ == TAKEOFF_ROUNDS:
+                if not (again and self._disarmed_on_ground()):
                     break
-                # on a lossy link the takeoff may not get through before the autopilot's
-                # DISARM_DELAY disarms it on the ground: still on the ground, arm again
                 self.flying = False
                 self._event("start", f"the autopilot disarmed on the ground before the takeoff "
                             f"got through; arming again ({round_ + 1}/{TAKEOFF_ROUNDS})",
@@ -639,6 +639,9 @@ class Flight:
                 why = self.tm.texts[-1] if self.tm.texts else ""
                 raise Aborted(f"command {_command(command)} refused ({_result(result)}) "
                               f"{why}".strip(), recover=self.flying)
+
+    def _disarmed_on_ground(self) -> bool:
+        return not self.tm.armed and not self._climbing()
 
     def _climbing(self) -> bool:
         return (self.tm.altitude_m or 0.0) > 0.05 or self.tm.landed_state in (

@@ -17,7 +17,7 @@ from shapely.geometry import Polygon as ShPolygon
 
 from .errors import MissionError
 from .mapcheck import free_space, tolerances
-from .mission import Goal, Mission, Point, Polygon, landmarks
+from .mission import Goal, Mission, Point, Polygon, landmarks, signed_area
 
 #: Largest angle at the goal (radians) of a piece made by the goal split; strictly < pi keeps the
 #: goal an equilibrium (paper, Proposition 3: the cone at the goal must be proper).
@@ -673,16 +673,6 @@ def outward_normal(cell: Polygon, face: int) -> tuple[float, float]:
     dx, dy = x1 - x0, y1 - y0
     norm = math.hypot(dx, dy)
     return (dy / norm, -dx / norm)
-
-
-def signed_area(poly: Sequence[Point]) -> float:
-    """Shoelace area, positive for counter-clockwise vertices (m^2)."""
-    s = 0.0
-    n = len(poly)
-    for k in range(n):
-        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
-        s += x0 * y1 - x1 * y0
-    return 0.5 * s
 
 
 def centroid(poly: Sequence[Point]) -> Point:

@@ -235,6 +235,11 @@ def _signed_flag(data: bytes | bytearray) -> bool:
         data[2] & mav.MAVLINK_IFLAG_SIGNED)
 
 
+def _reset_parser(m: Any) -> None:
+    """Empty pymavlink's parse buffer: what is left of one datagram never joins the next."""
+    m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+
+
 def _bad_data_reason(msg: Any, check: SignatureCheck | None) -> str:
     """A short, fixed reason for a BAD_DATA from pymavlink's robust parser."""
     why = str(getattr(msg, "reason", ""))
@@ -383,7 +388,7 @@ class Link:
     def _parse_datagram(self, data: bytes) -> list[Any]:
         """The messages of one datagram; bytes left over are a truncated frame."""
         m = self.mav
-        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+        _reset_parser(m)
         try:
             msgs = m.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - robust parsing should not raise; a datagram is lost
@@ -391,7 +396,7 @@ class Link:
             self.reject("unparsable frame", data[:64])
         if m.buf_len() > 0:
             self.reject("truncated frame", bytes(m.buf[m.buf_index:m.buf_index + 64]))
-        m.buf, m.buf_index, m.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+        _reset_parser(m)
         return msgs
 
     def _accept(self, msg: Any) -> bool:

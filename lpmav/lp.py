@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import CellInfeasible, LpmavError, SolverError
-from .highs import L1Stage, Lp, LpResult, solve_then_l1
+from .highs import L1Stage, Lp, solve_then_l1
 from .mission import Point
 
 #: Stage 2 may give up this much of the stage-1 objective, relative to max(1, |optimum|).

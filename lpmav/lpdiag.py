@@ -41,7 +41,6 @@ def diagnose(cell: CellSpec, params: LpParams) -> str:
 
 
 def _diagnose_clf(cell: CellSpec, params: LpParams, depth: float) -> str:
-    limit = "max_speed" if params.order == 1 else "max_accel"
     cv0 = params.c_v[0]
     best = _largest(cell, params, "c_v0")
     if params.order == 1:

@@ -14,7 +14,7 @@ import shapely
 from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
 
 from .errors import MissionError
-from .mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon
+from .mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon, signed_area
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,7 +81,7 @@ def check_polygon(polygon: Polygon, at: str, source: str, tol: Tolerances) -> No
     # collinear vertices make a degenerate ring, which GEOS also calls not simple: say zero area
     if not ring.is_simple and shapely.MultiPoint(polygon).convex_hull.area > tol.area:
         raise MissionError(source, at, "polygon is self-intersecting")
-    area = abs(_signed_area(polygon))
+    area = abs(signed_area(polygon))
     if area <= tol.area:
         raise MissionError(source, at, f"polygon has zero area ({area:.3g} m^2): are its vertices "
                            "collinear?")
@@ -128,7 +128,7 @@ def reflex_vertex(polygon: Polygon) -> int | None:
 
     Collinear vertices (180 degrees) are allowed: neighbours may need them to share whole edges.
     """
-    sign = 1.0 if _signed_area(polygon) > 0 else -1.0
+    sign = 1.0 if signed_area(polygon) > 0 else -1.0
     n = len(polygon)
     for k in range(n):  # plain floats: numpy on a 4-vertex array costs more than it computes
         (ax, ay), (bx, by), (cx, cy) = polygon[k - 1], polygon[k], polygon[(k + 1) % n]
@@ -209,10 +209,3 @@ def _near(geometry: shapely.Geometry) -> str:
     c = geometry.representative_point()
     return f"[{c.x:.3f}, {c.y:.3f}]"
 
-
-def _signed_area(polygon: Polygon) -> float:
-    s = 0.0
-    for k in range(len(polygon)):  # shoelace, from the last vertex round
-        (x0, y0), (x1, y1) = polygon[k - 1], polygon[k]
-        s += x0 * y1 - x1 * y0
-    return 0.5 * s

@@ -459,7 +459,7 @@ def _check_cell_count(boundary: Polygon, max_cell_size: float, source: str) -> N
     A cell of diameter d has at most the area of a disc of diameter d, so the floor needs at
     least ``area / (pi d^2 / 4)`` cells: a lower bound, whatever the decomposition.
     """
-    area = abs(_signed_area(boundary))
+    area = abs(signed_area(boundary))
     at_least = area / (math.pi * max_cell_size ** 2 / 4.0)
     if at_least > MAX_CELLS:
         smallest = math.sqrt(area / MAX_CELLS * 4.0 / math.pi)
@@ -479,16 +479,21 @@ def _check_thickness(mission: Mission) -> None:
     for at, poly in named:
         perimeter = sum(math.hypot(q[0] - p[0], q[1] - p[1])
                         for p, q in zip(poly, poly[1:] + poly[:1]))
-        thickness = 2.0 * abs(_signed_area(poly)) / perimeter
+        thickness = 2.0 * abs(signed_area(poly)) / perimeter
         if thickness < MIN_THICKNESS_M:
             raise MissionError(mission.source, at, f"a sliver: {thickness:.3g} m thick (twice "
                                f"its area over its perimeter); at least {MIN_THICKNESS_M:g} m "
                                "expected (remove it or widen it)")
 
 
-def _signed_area(polygon: Polygon) -> float:
-    return 0.5 * sum(p[0] * q[1] - q[0] * p[1]
-                     for p, q in zip(polygon, polygon[1:] + polygon[:1]))
+def signed_area(poly: Sequence[Point]) -> float:
+    """Shoelace area, positive for counter-clockwise vertices (m^2)."""
+    s = 0.0
+    n = len(poly)
+    for k in range(n):
+        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
+        s += x0 * y1 - x1 * y0
+    return 0.5 * s
 
 
 def _check_size(boundary: Polygon, obstacles: tuple[Polygon, ...],

@@ -21,8 +21,8 @@ import shapely
 from .control import Command, Controller
 from .errors import MissionError
 from .gains import GainTable, GoalObjective, PatrolObjective
-from .geometry import build, centroid, signed_area
-from .mission import Mission, Point, Polygon
+from .geometry import build, centroid
+from .mission import Mission, Point, Polygon, signed_area
 
 #: Judge tolerance (m): lp.md.
 WALL_TOL_M = 1e-6

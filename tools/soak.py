@@ -30,14 +30,11 @@ import json
 import math
 import os
 import re
-import signal
-import socket
 import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -45,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 from lpmav import cli, replay
 from lpmav.mission import load
 from tests.e2e.test_fly import laps as count_laps
-from tests.e2e.test_fly import load_truth, min_clearance
+from tests.e2e.test_fly import free_udp_port, load_truth, min_clearance, stop
 
 MISSION = ROOT / "missions" / "patrol.yaml"
 FIX_TIMEOUT_S = 0.3
@@ -83,13 +80,6 @@ class Soak:
     failures: list[str] = field(default_factory=list)
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 nobody is bound to right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def rss_mb(pid: int) -> float | None:
     """Resident memory of ``pid`` in MB (VmRSS), None once it has gone."""
     try:
@@ -98,18 +88,6 @@ def rss_mb(pid: int) -> float | None:
         return None
     m = re.search(r"^VmRSS:\s+(\d+) kB", text, re.MULTILINE)
     return int(m.group(1)) / 1024 if m else None
-
-
-def stop(proc: subprocess.Popen[Any]) -> int:
-    """SIGTERM, then SIGKILL after 5 s; the exit status."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-    return int(proc.returncode)
 
 
 def fly(out: Path, laps: int, speedup: float, *, noise: float, seed: int, sample_s: float,
