@@ -247,7 +247,112 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return status
 
 
-_EXTRA_PARSERS: list = [_fly_parser, _demo_parser, _replay_parser]  # type: ignore[type-arg]
+# --- import -----------------------------------------------------------------------------------
+
+_IMPORT_EXAMPLE = """\
+example:
+  lpmav import missions/maps/office_slam.yaml -o office.yaml --goal 26,3 --plot office.import.png
+  lpmav import map.yaml -o patrol.yaml --patrol 1,1 8,1 8,6 --clearance 0.3 --min-gap 0.9
+  lpmav import floor.dxf -o floor.yaml --layers WALLS,COLUMNS --goal 12,4
+  lpmav import site.geojson -o site.yaml --origin-latlon 52.0116,4.3571
+exit status: 0 ok, 2 bad map or arguments (one error line)"""
+
+
+def _import_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    sp = sub.add_parser("import", help="make a mission from an occupancy grid, a DXF or GeoJSON",
+                        description="Turn a ROS map_server occupancy grid (map.yaml beside its "
+                        "PGM/PNG, as slam_toolbox or map_saver save it), a DXF floor plan or a "
+                        "GeoJSON polygon into a format-1 mission with cells: auto. Specks are "
+                        "dropped, gaps narrower than the vehicle closed, walls simplified; the "
+                        "free region with the goal (or the largest) is kept.",
+                        epilog=_IMPORT_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sp.add_argument("map", type=Path, metavar="MAP", help="map.yaml, floor.dxf or area.geojson")
+    sp.add_argument("-o", "--output", type=Path, required=True, metavar="MISSION.yaml")
+    goal = sp.add_mutually_exclusive_group()
+    goal.add_argument("--goal", type=_xy, metavar="X,Y",
+                      help="the goal, map frame (default: the point farthest from the walls)")
+    goal.add_argument("--patrol", type=_xy, nargs="+", metavar="X,Y",
+                      help="patrol waypoints, visited in order as a cycle")
+    sp.add_argument("--clearance", type=_nonnegative, default=0.25, metavar="M",
+                    help="vehicle radius + margin, metres (default 0.25)")
+    sp.add_argument("--max-speed", type=_positive, default=1.0, metavar="M/S",
+                    help="vehicle.max_speed (default 1.0)")
+    sp.add_argument("--min-gap", type=_nonnegative, metavar="M",
+                    help="close passages narrower than this (default 2 x clearance + 0.2 m)")
+    sp.add_argument("--tolerance", type=_nonnegative, metavar="M",
+                    help="simplify walls within this (default 1.5 pixels; drawings 5 mm)")
+    sp.add_argument("--min-area", type=_nonnegative, metavar="M2",
+                    help="drop obstacles smaller than this, m^2 (default 16 pixels; drawings 0)")
+    sp.add_argument("--max-cell-size", type=_positive, metavar="M",
+                    help="map.max_cell_size of the mission (default: none)")
+    sp.add_argument("--name", help="mission name (default: the map file's name)")
+    sp.add_argument("--unknown-free", action="store_true",
+                    help="grids: fly through unknown cells (default: they are obstacles)")
+    sp.add_argument("--free-thresh", type=_unit, metavar="P",
+                    help="grids: override map.yaml's free_thresh")
+    sp.add_argument("--occupied-thresh", type=_unit, metavar="P",
+                    help="grids: override map.yaml's occupied_thresh")
+    sp.add_argument("--layers", type=lambda t: tuple(x for x in t.split(",") if x),
+                    metavar="A,B", help="DXF: the layers to read (default: all, listed)")
+    sp.add_argument("--scale", type=_positive, metavar="M",
+                    help="DXF: metres per drawing unit (default: from $INSUNITS)")
+    sp.add_argument("--origin-latlon", type=_xy, metavar="LAT,LON",
+                    help="GeoJSON in lon/lat: the origin of a local east/north plane")
+    sp.add_argument("--plot", type=Path, metavar="PNG",
+                    help="draw the source with what was kept, closed and dropped")
+    sp.set_defaults(func=cmd_import)
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from . import mapimport
+
+    options = mapimport.ImportOptions(
+        goal=args.goal, patrol=tuple(args.patrol or ()), min_gap_m=args.min_gap,
+        tolerance_m=args.tolerance, min_area_m2=args.min_area, clearance_m=args.clearance,
+        max_speed_m_s=args.max_speed, max_cell_size_m=args.max_cell_size, name=args.name,
+        unknown_free=args.unknown_free, free_thresh=args.free_thresh,
+        occupied_thresh=args.occupied_thresh, layers=args.layers, scale=args.scale,
+        origin_latlon=args.origin_latlon)
+    if args.patrol is not None and len(args.patrol) < 2:
+        raise UsageError("--patrol: expected at least two waypoints")
+    started = time.perf_counter()
+    source = mapimport.read(args.map, options)
+    imported = mapimport.import_map(source, options)
+    mapimport.check(imported, args.output.name)
+    try:
+        args.output.write_text(mapimport.yaml_text(imported), encoding="utf-8")
+    except OSError as e:
+        raise UsageError(f"{args.output}: {e.strerror or e}") from None
+    for note in imported.notes:
+        print(note if note.startswith("warning:") else f"note: {note}", file=sys.stderr)
+    if args.plot is not None:
+        from .mapimport.plot import figure
+        figure(imported, args.plot)
+    c = imported.cleaned
+    print(f"{args.map.name}: {c.free.area:.1f} m^2 kept, {len(c.free.interiors)} obstacles, "
+          f"{c.vertices_after} vertices; {len(c.specks)} specks dropped, {len(c.closed)} gaps "
+          f"closed (< {imported.options.min_gap_m:g} m); {time.perf_counter() - started:.2f} s")
+    print(f"wrote {args.output}" + (f" and {args.plot}" if args.plot else "")
+          + f"; next: lpmav plan {args.output}")
+    return 0
+
+
+def _xy(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected X,Y, got {text!r}")
+    return (_float(parts[0]), _float(parts[1]))
+
+
+def _unit(text: str) -> float:
+    x = _float(text)
+    if not 0.0 <= x <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a probability in [0, 1], got {text}")
+    return x
+
+
+_EXTRA_PARSERS: list = [_fly_parser, _demo_parser, _replay_parser,  # type: ignore[type-arg]
+                        _import_parser]
 
 
 def _origin(text: str) -> object:

@@ -81,3 +81,13 @@ class LogError(LpmavError):
     def __init__(self, source: str, problem: str) -> None:
         super().__init__(f"{source}: {problem}")
         self.source, self.problem = source, problem
+
+
+class MapError(LpmavError):
+    """A map to import (occupancy grid, DXF, GeoJSON) is unreadable or unusable."""
+
+    exit_status = 2
+
+    def __init__(self, source: str, problem: str) -> None:
+        super().__init__(f"{source}: {problem}" if source else problem)
+        self.source, self.problem = source, problem

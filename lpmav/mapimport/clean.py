@@ -1,0 +1,197 @@
+"""Clean a raw free space (shapely, map-frame metres): specks, narrow gaps, one region, simplified.
+
+Pure: geometry in, geometry and counts out. The steps, in order:
+
+1. *specks*: obstacles (holes of the free space) smaller than ``min_area_m2`` are sensor noise and
+   are dropped (the free space is filled over them);
+2. *gaps*: every passage narrower than ``min_gap_m`` is closed. This is a morphological closing of
+   the obstacles (an opening of the free space) by a disc of diameter ``min_gap_m``; a round
+   closing alone would also round every inside corner of the walls by up to 0.41 of the radius,
+   and a mitred one (which keeps corners exact) closes diagonal gaps up to sqrt(2) wider than
+   asked, so the closed set is their intersection: what both close. That is exact on the walls
+   and closes a gap iff it is narrower than ``min_gap_m`` (up to the disc's polygonal
+   approximation, 0.2 % of the radius);
+3. *region*: the free region containing the given points (the goal or the patrol waypoints), or
+   the largest; the others are dropped;
+4. *simplify*: Douglas-Peucker within ``tolerance_m`` keeping the topology, then an opening by
+   0.1 mm so that no two walls touch (mission.md: obstacles do not touch each other or the
+   boundary).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import shapely
+from shapely.geometry import MultiPolygon, Point as ShPoint, Polygon
+from shapely.geometry.base import BaseGeometry
+
+from ..errors import MapError
+
+Point = tuple[float, float]
+#: Walls closer than this (m) after simplification are opened apart (mission.md: obstacles apart).
+SEPARATION_M = 1e-4
+_MITRE = {"join_style": "mitre", "mitre_limit": 10.0}
+
+
+@dataclass(frozen=True, slots=True)
+class CleanOptions:
+    """Lengths in m, areas in m^2. ``clearance_m`` is the vehicle's, for the goal check."""
+
+    min_gap_m: float
+    tolerance_m: float
+    min_area_m2: float
+    clearance_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Cleaned:
+    """The kept free region and what was taken away, for the header comment and the plot."""
+
+    free: Polygon
+    specks: tuple[Polygon, ...]        # obstacles dropped as noise
+    closed: tuple[Polygon, ...]        # gaps closed (now obstacle)
+    dropped: tuple[Polygon, ...]       # free regions not kept
+    vertices_before: int
+    vertices_after: int
+
+
+def polygons(geom: BaseGeometry) -> list[Polygon]:
+    """The polygons of a geometry (a Polygon, a MultiPolygon or a collection), non-empty ones."""
+    if isinstance(geom, Polygon):
+        return [geom] if not geom.is_empty else []
+    if hasattr(geom, "geoms"):
+        return [p for g in geom.geoms for p in polygons(g)]
+    return []
+
+
+def vertex_count(geom: BaseGeometry) -> int:
+    """Vertices of the rings of a (multi)polygon, each ring's closing vertex not counted."""
+    return sum(len(r.coords) - 1 for p in polygons(geom) for r in (p.exterior, *p.interiors))
+
+
+def clean(free: BaseGeometry, options: CleanOptions, points: Sequence[Point], *,
+          source: str) -> Cleaned:
+    """The cleaned free region containing ``points`` (or the largest). Raises MapError."""
+    raw = [q for p in polygons(free)
+           for q in (polygons(shapely.make_valid(p)) if not p.is_valid else [p])]
+    raw = [q for p in raw for q in polygons(p.simplify(0)) if q.area > 0]
+    if not raw:
+        raise MapError(source, "no free space in the map (every pixel or shape is an obstacle)")
+    before = sum(vertex_count(p) for p in raw)
+    unspecked, specks = _drop_specks(raw, options.min_area_m2)
+    opened, closed = close_gaps(unspecked, options.min_gap_m)
+    regions = polygons(opened)
+    if not regions:
+        raise MapError(source, f"no free region is wider than --min-gap {options.min_gap_m:g} m; "
+                       "lower --min-gap")
+    keep = _region(regions, points, unspecked, closed, options, source)
+    dropped = tuple(r for r in regions if r is not keep and r.area >= options.min_area_m2)
+    near = keep.buffer(options.min_gap_m)
+    closed = [p for p in closed if near.intersects(p)]
+    simple = separate(keep.simplify(options.tolerance_m, preserve_topology=True), points)
+    return Cleaned(free=simple, specks=tuple(specks), closed=tuple(closed), dropped=dropped,
+                   vertices_before=before, vertices_after=vertex_count(simple))
+
+
+def _drop_specks(raw: list[Polygon], min_area: float) -> tuple[list[Polygon], list[Polygon]]:
+    kept, specks = [], []
+    for p in raw:
+        holes = [Polygon(h) for h in p.interiors]
+        small = [h for h in holes if h.area < min_area]
+        specks += small
+        kept.append(Polygon(p.exterior, [h.exterior for h in holes if h.area >= min_area])
+                    if small else p)
+    return kept, specks
+
+
+def close_gaps(regions: list[Polygon], min_gap: float) -> tuple[BaseGeometry, list[Polygon]]:
+    """Free space with every passage narrower than ``min_gap`` closed, and the closed pieces."""
+    free = shapely.union_all(regions)
+    if min_gap <= 0:
+        return free, []
+    r = min_gap / 2.0
+    minx, miny, maxx, maxy = free.bounds
+    world = shapely.box(minx, miny, maxx, maxy).buffer(2.0 * min_gap, **_MITRE)
+    walls = world.difference(free)
+    mitred = walls.buffer(r, **_MITRE).buffer(-r, **_MITRE)
+    # 16 segments a quarter: the disc's polygon is within 0.2 % of its radius
+    rounded = walls.buffer(r, quad_segs=16).buffer(-r, quad_segs=16)
+    added = mitred.intersection(rounded).difference(walls).intersection(free)
+    # the two closings meet the walls on slightly different polygons: keep only real pieces
+    floor = (min_gap / 100.0) ** 2
+    pieces = [p for p in polygons(added) if p.area > floor and _thickness(p) > min_gap / 200.0]
+    if not pieces:
+        return free, []
+    return free.difference(shapely.union_all(pieces)), pieces
+
+
+def _thickness(p: Polygon) -> float:
+    return 2.0 * p.area / max(p.length, 1e-12)
+
+
+def _region(regions: list[Polygon], points: Sequence[Point], unspecked: list[Polygon],
+            closed: list[Polygon], options: CleanOptions, source: str) -> Polygon:
+    if not points:
+        return max(regions, key=lambda p: p.area)
+    tree = shapely.STRtree(regions)
+    found: list[int] = []
+    for k, pt in enumerate(points):
+        hits = [int(i) for i in tree.query(ShPoint(pt), predicate="covered_by")]
+        if not hits:
+            raise MapError(source, _why_not_free(pt, k, len(points), unspecked, closed, options))
+        found.append(hits[0])
+        clear = regions[hits[0]].exterior.distance(ShPoint(pt))
+        clear = min([clear] + [ShPoint(pt).distance(h) for h in regions[hits[0]].interiors])
+        if clear < options.clearance_m:
+            raise MapError(source, f"{_what(pt, k, len(points))} is {clear:.2f} m from a wall; "
+                           f"the vehicle needs {options.clearance_m:g} m (--clearance): move it")
+    if len(set(found)) > 1:
+        a = found.index(found[-1]) if found[0] != found[-1] else found.index(
+            next(f for f in found if f != found[0]))
+        raise MapError(source, f"{_what(points[a], a, len(points))} is not connected to "
+                       f"{_what(points[0], 0, len(points))} (a wall or a gap narrower than "
+                       f"--min-gap {options.min_gap_m:g} m lies between them)")
+    return regions[found[0]]
+
+
+def _what(pt: Point, k: int, n: int) -> str:
+    name = "goal" if n == 1 else f"waypoint {k + 1}"
+    return f"{name} [{pt[0]:g}, {pt[1]:g}]"
+
+
+def _why_not_free(pt: Point, k: int, n: int, unspecked: list[Polygon], closed: list[Polygon],
+                  options: CleanOptions) -> str:
+    p = ShPoint(pt)
+    what = _what(pt, k, n)
+    if any(c.covers(p) for c in closed):
+        return (f"{what} is in a passage narrower than --min-gap {options.min_gap_m:g} m (closed "
+                "as too narrow for the vehicle); move it or lower --min-gap")
+    if any(r.covers(p) for r in unspecked):
+        return (f"{what} is in a region narrower than --min-gap {options.min_gap_m:g} m; move "
+                "it or lower --min-gap")
+    return f"{what} is in an obstacle (occupied or unknown space); move it into the free space"
+
+
+def separate(free: BaseGeometry, points: Sequence[Point]) -> Polygon:
+    """Open the free space by SEPARATION_M so no two walls touch; the piece with ``points``."""
+    opened = polygons(free.buffer(-SEPARATION_M, **_MITRE).buffer(SEPARATION_M, **_MITRE))
+    if not opened:
+        return Polygon()
+    if points:
+        for p in opened:
+            if p.buffer(SEPARATION_M).covers(ShPoint(points[0])):
+                return p
+    return max(opened, key=lambda p: p.area)
+
+
+def suggested_tolerance(free: Polygon, limit: int, tolerance: float) -> float:
+    """A tolerance (m) that would bring the vertex count near ``limit``: a hint for the error."""
+    n = vertex_count(free)
+    return tolerance * max(2.0, math.sqrt(n / max(limit, 1)))
+
+
+def as_multipolygon(polys: Sequence[Polygon]) -> MultiPolygon:
+    """A MultiPolygon of polygons (for plotting)."""
+    return MultiPolygon([p for p in polys if not p.is_empty])
