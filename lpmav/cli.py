@@ -58,8 +58,17 @@ def _error(text: str) -> None:
 
 
 def _infeasible_text(e: PlanInfeasible) -> str:
-    lines = [f"{len(e.cells)} cell(s) infeasible; the gain table was not written"]
+    from .errors import NoProgress
+    stuck = sum(isinstance(c, NoProgress) for c in e.cells)
+    what = ("infeasible" if not stuck else "without certified progress" if stuck == len(e.cells)
+            else f"infeasible or without certified progress ({stuck} without progress)")
+    of = f" of the final {e.n_cells}-cell decomposition" if e.n_cells else ""
+    lines = [f"{len(e.cells)} cell(s){of} {what}; the gain table was not written"]
     lines += [str(c) for c in e.cells]
+    lines += [f"note: {n}" for n in e.notes]
+    if e.notes:
+        lines.append("(cell ids are those of the final decomposition: lpmav plan --plot "
+                     "draws it with these cells marked)")
     return "\n".join(lines)
 
 
@@ -88,8 +97,10 @@ def _plan_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
                         epilog=_PLAN_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     sp.add_argument("mission", type=Path, metavar="MISSION.yaml")
     sp.add_argument("-o", "--output", type=Path, metavar="GAINS.json",
-                    help="gain table to write (default: NAME.gains.json beside the mission)")
-    sp.add_argument("--plot", type=Path, metavar="PNG", help="draw the cells, exits and goal")
+                    help="gain table to write (default: beside the mission, its file name with "
+                    ".gains.json for .yaml)")
+    sp.add_argument("--plot", type=Path, metavar="PNG", help="draw the cells, exits and goal "
+                    "(also when planning fails: the failing cells are marked)")
     sp.add_argument("--export-cells", type=Path, metavar="CELLS.yaml",
                     help="write the cells as an explicit-cell mission (a template for a world)")
     sp.add_argument("-j", "--jobs", type=_positive_int, default=1, metavar="N",
@@ -302,26 +313,71 @@ def _float(text: str) -> float:
 
 
 class _Progress:
-    """A one-line progress counter on stderr, only when it is a terminal and the job is long."""
+    """Progress of a long job on stderr. On a terminal: one line refreshed in place (counts, or
+    the seconds spent in a stage without counts, refreshed by a timer thread). Elsewhere (a log,
+    a pipe): a plain line at most every ``log_every_s`` once the job has run ``after_s``."""
 
-    def __init__(self, label: str, stream: TextIO = sys.stderr, *, after_s: float = 1.0) -> None:
+    def __init__(self, label: str, stream: TextIO = sys.stderr, *, after_s: float = 1.0,
+                 log_every_s: float = 30.0) -> None:
+        import threading
         self.label, self.stream = label, stream
-        self.started = time.monotonic()
-        self.after_s = after_s
+        self.started = self.stage_started = time.monotonic()
+        self.after_s, self.log_every_s = after_s, log_every_s
         self.shown = False
         self.tty = stream.isatty()
+        self.counts: tuple[int, int] | None = None
+        self.logged = self.started
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.timer: threading.Thread | None = None
+        if self.tty:
+            self.timer = threading.Thread(target=self._tick, daemon=True)
+            self.timer.start()
+
+    def stage(self, label: str) -> None:
+        """A new stage: its counts start afresh; until they come the line shows its seconds."""
+        with self.lock:
+            self.label, self.counts = label, None
+            self.stage_started = time.monotonic()
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.tty or time.monotonic() - self.started < self.after_s:
-            return
-        if done == total or done % max(1, total // 100) == 0:
-            self.stream.write(f"\r{self.label}: {done}/{total} ({100 * done // total}%)")
-            self.stream.flush()
-            self.shown = True
+        with self.lock:
+            first = self.counts is None
+            self.counts = (done, total)
+            now = time.monotonic()
+            if now - self.started < self.after_s:
+                return
+            if self.tty:
+                if first or done == total or done % max(1, total // 100) == 0:
+                    self._show()
+            elif now - self.logged >= self.log_every_s or (done == total and self.shown):
+                self.stream.write(f"{self._text()}\n")
+                self.stream.flush()
+                self.logged, self.shown = now, True
+
+    def _text(self) -> str:
+        if self.counts is None:
+            return f"{self.label} ... {time.monotonic() - self.stage_started:.0f} s"
+        done, total = self.counts
+        return f"{self.label}: {done}/{total} ({100 * done // max(total, 1)}%)"
+
+    def _show(self) -> None:
+        self.stream.write(f"\r\x1b[2K{self._text()}")
+        self.stream.flush()
+        self.shown = True
+
+    def _tick(self) -> None:
+        while not self.stop.wait(0.5):
+            with self.lock:
+                if time.monotonic() - self.started >= self.after_s:
+                    self._show()
 
     def close(self) -> None:
-        if self.shown:
-            self.stream.write("\r" + " " * 60 + "\r")
+        self.stop.set()
+        if self.timer is not None:
+            self.timer.join()
+        if self.shown and self.tty:
+            self.stream.write("\r\x1b[2K")
             self.stream.flush()
 
 
@@ -335,13 +391,28 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.export_cells is not None:
         from .geometry import decompose
         _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
-    progress = _Progress(f"solving {m.name}")
+    progress = _Progress(f"planning {m.name}")
+
+    def stage(name: str) -> None:
+        progress.stage(f"{name} {m.name}")
+
     try:
-        result = plan.plan(m, progress=progress, jobs=args.jobs)
+        result = plan.plan(m, progress=progress, jobs=args.jobs, stage=stage)
+    except PlanInfeasible as e:
+        progress.close()
+        if args.plot is not None and e.layout is not None:
+            from .plot import plan_figure
+            failing = [c.cell for c in e.cells]
+            plan_figure(e.layout, args.plot, marked=failing,  # type: ignore[arg-type]
+                        title=f"{m.name}: {len(failing)} of {e.n_cells} cells fail (red)")
+            e.notes += (f"the map with the failing cells marked: {args.plot}",)
+        raise
     finally:
         progress.close()
-    out = args.output or args.mission.with_name(f"{m.name}.gains.json")
+    out = args.output or default_output(args.mission)
     gains.save(result.table, out)
+    for note in result.notes:
+        print(f"note: {note}", file=sys.stderr)
     for w in result.warnings:
         print(f"warning: {w}", file=sys.stderr)
     if args.plot is not None:
@@ -352,29 +423,69 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def default_output(mission_path: Path) -> Path:
+    """interfaces.md: beside the mission, the mission file's name with .gains.json for .yaml
+    (``site/office.yaml`` -> ``site/office.gains.json``)."""
+    name = mission_path.name
+    for suffix in (".yaml", ".yml"):
+        if name.lower().endswith(suffix) and len(name) > len(suffix):
+            name = name[:-len(suffix)]
+            break
+    return mission_path.with_name(f"{name}.gains.json")
+
+
 def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Namespace) -> None:
+    from .gains import FaceExit
     from .plan import PlanResult
     assert isinstance(result, PlanResult)
-    t, cells = result.timings, result.table.cells
+    t, cells, p = result.timings, result.table.cells, result.table.params
     walls = [c.margins.wall_m for c in cells if c.margins and c.margins.wall_m is not None]
     exits = [(c.margins.exit_time_s, c.id) for c in cells
              if c.margins and c.margins.exit_time_s]
+    passes = (f"; {t.passes} passes, the earlier ones {t.earlier_passes_s:.2f} s"
+              if t.passes > 1 else "")
     print(f"{result.table.mission}: {len(cells)} cells, {len(result.table.landmarks)} landmarks, "
           f"order {result.table.order}; planned in {elapsed:.2f} s "
           f"(decompose {t.decompose_s:.2f}, route {t.route_s:.2f}, LPs {t.lp_s:.2f} of which "
-          f"HiGHS {t.highs_s:.2f}; slowest cell {t.worst_cell} {1000 * t.worst_cell_s:.1f} ms)")
+          f"HiGHS {t.highs_s:.2f}; slowest cell {t.worst_cell} {1000 * t.worst_cell_s:.1f} ms"
+          f"{passes})")
+    if p.objective == "progress":
+        print(f"objective: progress (lp.md: fastest certified progress first, then keep at "
+              f"least {p.progress_share:g} of it and maximise the wall margins)")
+    else:
+        print(f"objective: weighted (lp.md: min w_b sum S_b + w_l S_l, w_b = {p.w_b:g}, "
+              f"w_l = {p.w_l:g})")
+    if exits:
+        longest, slow = max(exits)
+        print(f"slowest certified exit: {longest:.1f} s to leave cell {slow}")
+    moving = [c for c in cells if isinstance(c.exit, FaceExit)]
+    shares = [(c.S_l / c.progress_best, c.id) for c in moving
+              if c.progress_best is not None and c.progress_best < 0]
+    if shares:
+        share, cell = min(shares)
+        print(f"smallest progress share S_l / S_l*: {share:.2f} (cell {cell}; at least "
+              f"{p.progress_share:g} asked)")
+    elif moving:
+        weakest = max(moving, key=lambda c: c.S_l)
+        print(f"weakest progress: S_l = {weakest.S_l:.3g} (cell {weakest.id}; the floor is "
+              f"{-0.01 * p.u_max:.3g})")
     if walls:
         worst = min(range(len(cells)), key=lambda i: _wall(cells[i]))
         print(f"certified fix-error margin at walls: min {min(walls):.3f} m (cell {worst}), "
               f"median {statistics.median(walls):.3f} m")
-    if exits:
-        longest, slow = max(exits)
-        print(f"longest certified time to leave a cell: {longest:.1f} s (cell {slow})")
-    stalled = [c.id for c in cells if c.margins and c.margins.progress_m is not None
-               and c.S_l > -1e-6]
-    if stalled:
-        print(f"warning: cells {stalled[:10]} have S_l = 0: no guaranteed progress to their exit; "
-              "raise controller.w_l or lower controller.c_v", file=sys.stderr)
+        zero = [c.id for c in cells if c.margins and c.margins.wall_m is not None
+                and c.margins.wall_m < 5e-4]
+        if zero:
+            ids = ", ".join(map(str, zero[:10])) + (", ..." if len(zero) > 10 else "")
+            what = ("stage B left them no barrier margin" if p.objective == "progress"
+                    else "the weighted optimum spent their barrier margin on progress")
+            raise_it = ("a lower controller.progress_share" if p.objective == "progress"
+                        else "a lower controller.w_l (or objective: progress)")
+            print(f"  0 m in {len(zero)} cell(s) ({ids}): there the barriers are certified "
+                  f"only for exact landmark positions ({what}); the clearance band "
+                  f"(vehicle.clearance {p.clearance:g} m) is then all that keeps a vehicle "
+                  f"with fix errors off the walls. {raise_it[0].upper() + raise_it[1:]} or "
+                  "smaller cells (map.max_cell_size) raise it")
     print(f"wrote {out}" + (f" and {args.plot}" if args.plot else "")
           + (f"; cells in {args.export_cells}" if args.export_cells else ""))
 

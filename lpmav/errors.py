@@ -50,15 +50,30 @@ class CellInfeasible(LpmavError):
         self.cell, self.reason = cell, reason
 
 
+class NoProgress(CellInfeasible):
+    """A non-goal cell's LP is feasible but no exit makes certified progress (lp.md's progress
+    floor); ``reason`` says which exit and the remedy."""
+
+    def __init__(self, cell: int, reason: str) -> None:
+        LpmavError.__init__(self, f"cell {cell}: {reason}")
+        self.cell, self.reason = cell, reason
+
+
 class PlanInfeasible(LpmavError):
-    """Some cells are infeasible; the gain table is not written."""
+    """Some cells are infeasible or make no progress; the gain table is not written.
+
+    ``cells`` are ids of the final decomposition; ``notes`` what the planner did before
+    (refinement passes); ``layout`` an object the CLI may draw (the cells, exits and objective of
+    the failed plan, gains all zero), or None.
+    """
 
     exit_status = 3
 
-    def __init__(self, cells: tuple[CellInfeasible, ...]) -> None:
+    def __init__(self, cells: tuple[CellInfeasible, ...], *, n_cells: int = 0,
+                 notes: tuple[str, ...] = (), layout: object = None) -> None:
         lines = "; ".join(str(c) for c in cells)
         super().__init__(f"{len(cells)} cell(s) infeasible, gain table not written: {lines}")
-        self.cells = cells
+        self.cells, self.n_cells, self.notes, self.layout = cells, n_cells, notes, layout
 
 
 class UsageError(LpmavError):

@@ -55,17 +55,23 @@ TableObjective = GoalObjective | PatrolObjective
 
 @dataclass(frozen=True, slots=True)
 class Params:
-    """The LP's rates and weights, and the limits the loop enforces (m, m/s, m/s^2)."""
+    """The LP's rates, objective and weights, and the limits the loop enforces (m, m/s, m/s^2).
+
+    ``objective`` "progress" or "weighted" (lp.md); ``w_b``/``w_l`` are None in progress mode,
+    ``progress_share`` None in weighted mode (gains.md).
+    """
 
     c_b: tuple[float, ...]
     c_v: tuple[float, ...]
     c_dyn: float
-    w_b: float
-    w_l: float
+    w_b: float | None
+    w_l: float | None
     u_max: float
     v_max: float | None
     altitude: float
     clearance: float
+    objective: str = "weighted"
+    progress_share: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +102,7 @@ class CellGains:
     corners: tuple[tuple[int, Point], ...] = ()
     lp_objective: float | None = None
     solve_s: float | None = None
+    progress_best: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,7 +199,8 @@ def to_dict(table: GainTable) -> dict[str, Any]:
         "mission": table.mission,
         "frame": table.frame,
         "order": table.order,
-        "params": {"c_b": list(p.c_b), "c_v": list(p.c_v), "c_dyn": p.c_dyn, "w_b": p.w_b,
+        "params": {"c_b": list(p.c_b), "c_v": list(p.c_v), "c_dyn": p.c_dyn,
+                   "objective": p.objective, "progress_share": p.progress_share, "w_b": p.w_b,
                    "w_l": p.w_l, "u_max": p.u_max, "v_max": p.v_max, "altitude": p.altitude,
                    "clearance": p.clearance},
         "objective": objective,
@@ -216,8 +224,10 @@ def _cell_dict(c: CellGains) -> dict[str, Any]:
         "K1": [list(r) for r in c.K1],
         "K2": [list(r) for r in c.K2],
         "slack": {"S_b": list(c.S_b), "S_l": c.S_l},
-        "objective": c.objective,
     }
+    if c.progress_best is not None:
+        d["progress_best"] = c.progress_best
+    d["objective"] = c.objective
     if c.margins is not None:
         d["margins"] = {"wall_m": c.margins.wall_m, "progress_m": c.margins.progress_m,
                         "exit_time_s": c.margins.exit_time_s}
@@ -334,10 +344,31 @@ def _params(rd: _Reader, p: Mapping[str, Any], order: int) -> Params:
     v_max = rd.optional(p.get("v_max"), "params.v_max")
     if order == 2 and (v_max is None or v_max <= 0):
         raise rd.fail("params.v_max", "order 2: expected the velocity bound > 0")
+    # tables written before the progress objective have no "objective": they are weighted
+    objective = p.get("objective", "weighted")
+    if objective not in ("progress", "weighted"):
+        raise rd.fail("params.objective", "expected 'progress' or 'weighted'")
+    weighted = objective == "weighted"
+
+    def weight(key: str) -> float | None:
+        if weighted:
+            return rd.number(rd.key(p, key, "params"), f"params.{key}", positive=True)
+        if p.get(key) is not None:
+            raise rd.fail(f"params.{key}", "expected null with objective 'progress'")
+        return None
+
+    share = None
+    if not weighted:
+        share = rd.number(rd.key(p, "progress_share", "params"), "params.progress_share",
+                          positive=True)
+        if share > 1:
+            raise rd.fail("params.progress_share", "expected a share in (0, 1]")
+    elif p.get("progress_share") is not None:
+        raise rd.fail("params.progress_share", "expected null with objective 'weighted'")
     return Params(c_b=rates("c_b"), c_v=rates("c_v"),
                   c_dyn=rd.number(p.get("c_dyn", 1.0), "params.c_dyn", positive=True),
-                  w_b=rd.number(rd.key(p, "w_b", "params"), "params.w_b", positive=True),
-                  w_l=rd.number(rd.key(p, "w_l", "params"), "params.w_l", positive=True),
+                  w_b=weight("w_b"), w_l=weight("w_l"), objective=objective,
+                  progress_share=share,
                   u_max=rd.number(rd.key(p, "u_max", "params"), "params.u_max", positive=True),
                   v_max=v_max,
                   altitude=rd.number(p.get("altitude", 1.5), "params.altitude", positive=True),
@@ -389,7 +420,8 @@ def _cell(rd: _Reader, raw: object, i: int, order: int, n_landmarks: int, n_cell
         objective=rd.number(rd.key(c, "objective", at), f"{at}.objective"), margins=margins,
         depth_m=rd.optional(c.get("depth_m"), f"{at}.depth_m"), corners=corners,
         lp_objective=rd.optional(c.get("lp_objective"), f"{at}.lp_objective"),
-        solve_s=rd.optional(c.get("solve_s"), f"{at}.solve_s"))
+        solve_s=rd.optional(c.get("solve_s"), f"{at}.solve_s"),
+        progress_best=rd.optional(c.get("progress_best"), f"{at}.progress_best"))
 
 
 def _exit(rd: _Reader, e: Mapping[str, Any], at: str, k: int, n_cells: int,

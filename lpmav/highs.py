@@ -157,33 +157,59 @@ def solve(lp: Lp) -> LpResult:
     return _run(h, lp.n_col)
 
 
-def solve_then_l1(lp: Lp, stage: L1Stage, weights: np.ndarray,
-                  tolerance: float) -> tuple[LpResult, LpResult]:
-    """Lexicographic: solve ``lp``, then keep its optimum within ``tolerance * max(1, |opt|)``
-    and minimise ``sum weights * |x[stage.columns]|``, warm-started in the same HiGHS model.
+def solve_then_l1(lp: Lp, stage: L1Stage, weights: np.ndarray, tolerance: float, *,
+                  progress: ProgressStage | None = None) -> tuple[LpResult, LpResult, LpResult]:
+    """Lexicographic stages in one warm-started HiGHS model: solve ``lp``; with ``progress``,
+    then bound its S_l column by ``share * S_l*`` (S_l* the first optimum) and minimise the
+    stage's cost instead; last, keep the last optimum within ``tolerance * max(1, |opt|)`` and
+    minimise ``sum weights * |x[stage.columns]|``.
 
-    Returns both results (the first without its point); the second is not run when the first
-    is not optimal.
+    Returns (first, second, L1) results (first and second without their points; without
+    ``progress`` the second is the first). A stage that is not optimal ends the run, and is
+    returned in its place and every later one's.
     """
     h = _highs()
     if not _pass(h, lp):
         failed = LpResult("model error", np.zeros(lp.n_col), float("nan"), 0.0)
-        return failed, failed
+        return failed, failed, failed
     first = _run(h, lp.n_col, point=False)
     if first.status != "optimal":
-        return first, first
+        return first, first, first
+    second = first
+    if progress is not None:
+        col = progress.s_l_col
+        best = min(0.0, first.objective)
+        bound = min(0.0, progress.share * best + tolerance * max(1.0, abs(best)))
+        h.changeColsBounds(1, np.array([col], dtype=np.int32), np.array([-_INF]),
+                           np.array([bound]))
+        h.changeColsCost(len(progress.cost_cols), progress.cost_cols, progress.cost_values)
+        second = _run(h, lp.n_col, point=False)
+        if second.status != "optimal":
+            return first, second, second
     n = len(stage.columns)
     h.addCols(n, weights, stage.t_lower, stage.t_upper, 0, stage.t_start, stage.t_start[:0],
               stage.t_lower[:0])
     h.addRows(2 * n, stage.row_lower, stage.row_upper, 4 * n, stage.row_start, stage.row_index,
               stage.row_value)
-    bound = first.objective + tolerance * max(1.0, abs(first.objective))
+    bound = second.objective + tolerance * max(1.0, abs(second.objective))
     nz = stage.objective_cols
     h.addRows(1, stage.objective_lower, np.array([bound]), len(nz), stage.objective_start, nz,
               stage.objective_coef)
     h.changeColsCost(len(nz), nz, stage.zero_cost)
-    second = _run(h, lp.n_col + n)
-    return first, LpResult(second.status, second.x[:lp.n_col], second.objective, second.highs_s)
+    last = _run(h, lp.n_col + n)
+    return first, second, LpResult(last.status, last.x[:lp.n_col], last.objective, last.highs_s)
+
+
+@dataclass(frozen=True, slots=True)
+class ProgressStage:
+    """lp.md's progress objective after its stage A (min S_l): bound column ``s_l_col`` by
+    ``share * S_l*`` and set the costs of ``cost_cols`` to ``cost_values`` (stage B: 1 on every
+    S_b, 0 on S_l)."""
+
+    s_l_col: int
+    share: float
+    cost_cols: np.ndarray
+    cost_values: np.ndarray
 
 
 def _pass(h: highspy.Highs, lp: Lp) -> bool:

@@ -3,9 +3,13 @@
 Every robust constraint of lp.md is written ``w.u(x) + g.x + k <= S`` for all ``x`` in the state
 polytope ``X = {A_x x <= b_x}``, with ``u(x) = K1 Y + K_x x`` affine in the gains, so its left side
 is ``alpha(K).x + beta(K)``. It is replaced by its dual (paper, Lemmas 1-2): ``A_x' lam = alpha``,
-``b_x' lam + beta <= S``, ``lam >= 0``. Stage 1 minimises ``w_b sum(S_b) + w_l S_l``; stage 2 keeps
-that optimum (within ``STAGE2_TOL``) and minimises ``sum |K1_ij|``: the sparsest, smallest gains
-that realise the optimal field, which do not rely on large weights cancelling on the nominal map.
+``b_x' lam + beta <= S``, ``lam >= 0``. The objective stages (lp.md, "The LP"): ``weighted``
+minimises ``w_b sum(S_b) + w_l S_l``; ``progress`` minimises ``S_l`` (stage A, optimum ``S_l*``),
+then keeps ``S_l <= s S_l*`` and minimises ``sum(S_b)`` (stage B). A last stage keeps the last
+optimum (within ``STAGE2_TOL``; in progress mode also the bound on ``S_l``) and minimises
+``sum |K1_ij|``: the sparsest, smallest gains that realise the optimal field, which do not rely
+on large weights cancelling on the nominal map. All stages of a cell run in one warm-started
+HiGHS model.
 
 Many cells at once (``solve_cells``): cells of one *shape* (vertex and landmark counts, exit face
 or goal, corner count, order) share the LP's layout and sparsity pattern, so their constraint rows,
@@ -27,11 +31,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import CellInfeasible, LpmavError, SolverError
-from .highs import L1Stage, Lp, solve_then_l1
+from .highs import L1Stage, Lp, ProgressStage, solve_then_l1
 from .mission import Point
 
-#: Stage 2 may give up this much of the stage-1 objective, relative to max(1, |optimum|).
+#: A later stage may give up this much of an earlier stage's optimum, relative to
+#: max(1, |optimum|) (the L1 stage of the last objective, stage B of S_l*).
 STAGE2_TOL = 1e-9
+#: lp.md's progress floor: a non-goal cell with S_l above -PROGRESS_FLOOR * u_max makes no
+#: certified progress.
+PROGRESS_FLOOR = 0.01
 #: Stage-2 L1 weight of the goal landmark's gains in a goal cell (others weigh 1).
 GOAL_WEIGHT = 0.5
 #: A constraint counts as met when it is violated by no more than this (m/s or m/s^2).
@@ -59,7 +67,8 @@ class CellSpec:
 
 @dataclass(frozen=True, slots=True)
 class LpParams:
-    """Rates, weights and limits (lp.md). ``u_max``: m/s (order 1) or m/s^2 (order 2)."""
+    """Rates, objective, weights and limits (lp.md). ``u_max``: m/s (order 1) or m/s^2 (order
+    2). ``objective`` "weighted" uses ``w_b``/``w_l``; "progress" uses ``progress_share``."""
 
     order: int
     c_b: tuple[float, ...]
@@ -70,6 +79,13 @@ class LpParams:
     u_max: float
     v_max: float | None
     clearance: float
+    objective: str = "weighted"
+    progress_share: float = 0.5
+
+    @property
+    def cost(self) -> tuple[float, float]:
+        """(w_b, w_l) of the LP's first stage: progress mode's stage A is ``min S_l``."""
+        return (0.0, 1.0) if self.objective == "progress" else (self.w_b, self.w_l)
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +110,9 @@ class CellSolution:
 
     ``violation``: largest violation (>= 0) of any lp.md constraint at any vertex of X by these
     gains, from the same values as the slacks (the certificate, independent of HiGHS).
+    ``lp_objective``: the optimum of the last objective stage (weighted: ``w_b sum S_b + w_l
+    S_l``; progress: stage B's ``sum S_b``); ``progress_best``: progress mode's stage-A optimum
+    ``S_l*`` (None in weighted mode).
     ``solve_s`` is the cell's wall time (its HiGHS calls and its share of building its shape's
     LPs); ``highs_s`` HiGHS's own run time.
     """
@@ -109,6 +128,7 @@ class CellSolution:
     solve_s: float
     highs_s: float
     violation: float = 0.0
+    progress_best: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -401,11 +421,17 @@ class _Pattern:
     col_lower: np.ndarray
     col_upper: np.ndarray
     l1: L1Stage
+    progress: ProgressStage | None
 
 
 @functools.lru_cache(maxsize=256)
-def _pattern(shape: _Shape, w_b: float, w_l: float, param: bool) -> _Pattern:
-    """Every possibly nonzero entry of the dualised LP (lp.md, "The LP") of one shape."""
+def _pattern(shape: _Shape, w_b: float, w_l: float, param: bool,
+             share: float | None = None) -> _Pattern:
+    """Every possibly nonzero entry of the dualised LP (lp.md, "The LP") of one shape.
+
+    ``share`` None: the weighted objective ``w_b sum S_b + w_l S_l``, then L1. A number: the
+    progress objective (``w_b, w_l`` = 0, 1: stage A), then stage B with that share, then L1.
+    """
     m, n_x, n_rows, R = shape.m, shape.n_x, shape.n_rows, len(shape.kind)
     lay = _Layout(m, n_x, n_rows, R, shape.n_slack, param)
     # offsets of the source vector: A_x | W | -W | b_x | W_ri Y_c | -1 | -G1 | k1
@@ -475,10 +501,20 @@ def _pattern(shape: _Shape, w_b: float, w_l: float, param: bool) -> _Pattern:
     is_l = np.array([kd == "clf" for kd in shape.kind])
     cost[lay.s + slack[(slack >= 0) & ~is_l]] = w_b
     cost[lay.s + slack[is_l]] = w_l
+    progress = None
+    last = cost
+    if share is not None:  # stage B: 1 on every S_b, 0 on S_l
+        b_cols = lay.s + slack[(slack >= 0) & ~is_l]
+        l_col = int(lay.s + slack[is_l][0])
+        cols_b = np.concatenate([b_cols, [l_col]]).astype(np.int32)
+        values = np.concatenate([np.ones(len(b_cols)), [0.0]])
+        progress = ProgressStage(l_col, share, cols_b, values)
+        last = np.zeros(lay.n_col)
+        last[b_cols] = 1.0
     for a in (cost, col_lower, col_upper):
         a.flags.writeable = False  # shared by every LP of the shape
     return _Pattern(lay, n_row, col.astype(np.int32), source, row_start, cost, col_lower,
-                    col_upper, L1Stage.of(lay.k1 + np.arange(4 * m), cost))
+                    col_upper, L1Stage.of(lay.k1 + np.arange(4 * m), last), progress)
 
 
 @dataclass(frozen=True, slots=True)
@@ -503,7 +539,8 @@ class _Matrices:
 
 def _matrices(rows: _Rows, params: LpParams, *, param: bool = False) -> _Matrices:
     """The dualised LPs (lp.md, "The LP") of cells of one shape, built in one pass."""
-    pat = _pattern(rows.shape, params.w_b, params.w_l, param)
+    pat = _pattern(rows.shape, *params.cost, param,
+                   params.progress_share if params.objective == "progress" else None)
     B = len(rows.V)
     Y = rows.L.reshape(B, -1)  # (l1e, l1n, l2e, ...)
     source = np.concatenate([
@@ -597,19 +634,28 @@ def solve_cells(cells: Sequence[CellSpec], params: LpParams, ids: Sequence[int],
 
 
 def _solve_one(mats: _Matrices, b: int, cell: CellSpec, params: LpParams,
-               cell_id: int) -> tuple[np.ndarray, float, float] | LpmavError:
-    """Both stages for cell b: (stage-2 point, stage-1 optimum, HiGHS seconds) or the error."""
+               cell_id: int) -> tuple[np.ndarray, float, float, float | None] | LpmavError:
+    """Every stage for cell b: (L1-stage point, last objective's optimum, HiGHS seconds, stage
+    A's S_l* or None) or the error."""
     weights = l1_weights(centred(cell)) if cell.goal_vertex is not None else _ones(len(
         cell.landmarks))
-    first, second = solve_then_l1(mats.lp(b), mats.pattern.l1, weights, STAGE2_TOL)
+    progress = mats.pattern.progress
+    first, second, last = solve_then_l1(mats.lp(b), mats.pattern.l1, weights, STAGE2_TOL,
+                                        progress=progress)
     if first.status == "infeasible":
         from .lpdiag import diagnose  # a few more LPs, for infeasible cells only
         return CellInfeasible(cell_id, diagnose(centred(cell), params))
     if first.status != "optimal":
-        return SolverError(cell_id, "stage 1", first.status)
-    if second.status != "optimal":  # stage 1's point is feasible for stage 2: should not happen
-        return SolverError(cell_id, "stage 2 (L1 of K1)", second.status)
-    return second.x, first.objective, first.highs_s + second.highs_s
+        return SolverError(cell_id, "stage 1" if progress is None else "stage A (min S_l)",
+                           first.status)
+    # each stage's start is the previous stage's optimum, feasible for it: should not fail
+    if second.status != "optimal":
+        return SolverError(cell_id, "stage B (min sum S_b)", second.status)
+    if last.status != "optimal":
+        return SolverError(cell_id, "L1 stage (L1 of K1)", last.status)
+    highs_s = first.highs_s + last.highs_s + (second.highs_s if progress is not None else 0.0)
+    return (last.x, second.objective, highs_s,
+            min(0.0, first.objective) if progress is not None else None)
 
 
 def solve_cell(cell: CellSpec, params: LpParams, cell_id: int = 0) -> CellSolution:
@@ -648,7 +694,7 @@ def _ones(m: int) -> np.ndarray:
 # --- gains, slacks and certificates -----------------------------------------------------------
 
 def _solutions(rows: _Rows, params: LpParams, members: Sequence[int],
-               solved: Sequence[tuple[np.ndarray, float, float]],
+               solved: Sequence[tuple[np.ndarray, float, float, float | None]],
                seconds: Sequence[float]) -> list[CellSolution]:
     """Cells ``members`` of a shape, from their stage-2 points: gains, the tight slacks they
     achieve at the vertices of X (the certificate), depth and margins."""
@@ -657,8 +703,8 @@ def _solutions(rows: _Rows, params: LpParams, members: Sequence[int],
     shape, idx = rows.shape, np.asarray(members)
     sub = replace(rows, V=rows.V[idx], L=rows.L[idx], wall=rows.wall[idx], W=rows.W[idx],
                   G=rows.G[idx], k=rows.k[idx], z=rows.z[idx], p0=rows.p0[idx])
-    lay = _pattern(shape, params.w_b, params.w_l, False).lay
-    x = np.array([point for point, _, _ in solved])
+    lay = _pattern(shape, *params.cost, False).lay
+    x = np.array([point for point, _, _, _ in solved])
     B, m = len(idx), shape.m
     K1 = x[:, lay.k1:lay.k1 + 4 * m].reshape(B, 2, 2 * m)
     K2 = x[:, lay.k2:lay.k2 + 4].reshape(B, 2, 2) if shape.n_x == 4 else np.zeros((B, 0, 0))
@@ -678,18 +724,21 @@ def _solutions(rows: _Rows, params: LpParams, members: Sequence[int],
     margins = _margins(sub, params, K1, tight, depth, s_l)
     violation = np.maximum(0.0, lhs.reshape(B, -1).max(axis=1))
     out = []
-    for b, (_, lp_objective, highs_s) in enumerate(solved):
+    for b, (_, lp_objective, highs_s, best) in enumerate(solved):
         out.append(CellSolution(
             K1=_tuple2(K1[b]), K2=_tuple2(K2[b]), S_b=tuple(s_b[b].tolist()),
             S_l=float(s_l[b]), objective=_objective(params, s_b[b], float(s_l[b])),
             lp_objective=lp_objective,
             depth_m=float(depth[b]), margins=margins[b], solve_s=seconds[b], highs_s=highs_s,
-            violation=float(violation[b])))
+            violation=float(violation[b]), progress_best=best))
     return out
 
 
 def _objective(params: LpParams, s_b: np.ndarray, s_l: float) -> float:
+    """The last objective stage's value at the certified slacks (gains.md ``objective``)."""
     # one cell's own sum: numpy sums a row of a 2-D array in another order than a 1-D array
+    if params.objective == "progress":
+        return float(s_b.sum())
     return params.w_b * float(s_b.sum()) + params.w_l * s_l
 
 

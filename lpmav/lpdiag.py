@@ -10,7 +10,8 @@ from dataclasses import replace
 import numpy as np
 
 from .highs import solve
-from .lp import CellSpec, LpParams, build_lp, exit_function, robust_constraints
+from .lp import (PROGRESS_FLOOR, CellSpec, LpParams, Robust, build_lp, centred, exit_function,
+                 robust_constraints)
 
 
 def diagnose(cell: CellSpec, params: LpParams) -> str:
@@ -99,3 +100,190 @@ def _largest(cell: CellSpec, params: LpParams, vary: str) -> float | None:
     res = solve(lp)
     return float(res.x[lay.rho]) if res.status == "optimal" else None
 
+
+
+# --- the progress floor (lp.md): feasible cells that make no certified progress ---------------
+
+def no_progress(cell: CellSpec, params: LpParams, s_l: float, *, explicit: bool = True) -> str:
+    """Remedies for a feasible face-exit cell whose ``S_l`` is above lp.md's progress floor,
+    each computed with a few LPs: for ``weighted``, the ``w_l`` that gives progress (or the
+    progress objective); for both, the largest ``c_v[0]``, the smallest ``u_max`` and the
+    depth of a split that would pass the floor."""
+    cell = centred(cell)
+    u_max, floor = params.u_max, PROGRESS_FLOOR * params.u_max
+    limit = "max_speed" if params.order == 1 else "max_accel"
+    share = params.progress_share if params.objective == "progress" else 1.0
+    target = -floor / share  # stage A must reach this for S_l <= share * S_l* to pass
+    best = best_progress(cell, params)
+    out: list[str] = []
+    if best is not None and best <= -floor:
+        if params.objective == "weighted":
+            w = _weight_for_progress(cell, params, -floor)
+            if w is not None:
+                out.append(f"raise controller.w_l to {_ceil3(w)}")
+            out.append(f"set controller.objective: progress (this cell's best S_l is "
+                       f"{best:.3g})")
+        elif share < 1:
+            out.append(f"raise controller.progress_share to {_ceil3(floor / -best)} (this "
+                       f"cell's best S_l is {best:.3g})")
+    if best is None or best > target:
+        c_v0 = _largest_with_progress(cell, params, target)
+        if c_v0 is not None and c_v0 > 0:
+            out.append(f"lower c_v[0] to {_floor3(c_v0)} (it is {params.c_v[0]:g})")
+        u = _smallest_limit(cell, params, PROGRESS_FLOOR / share)
+        if u is not None:
+            out.append(f"raise {limit} to {_ceil3(u)} (it is {u_max:g})")
+        z, p0 = exit_function(cell)
+        depth = float(np.max((np.asarray(cell.vertices) - p0) @ z))
+        d = _split_depth(cell, params, target, depth)
+        if d is None:
+            out.append("change the cell's shape or its exit: even a thin slice of it at the "
+                       "exit makes no progress (its walls leave it too slow)")
+        elif explicit:
+            out.append(f"split it so that no piece is deeper than {d:.2f} m toward its exit "
+                       f"(it is {depth:.2f} m deep)")
+        else:
+            out.append(f"set map.max_cell_size to about {d:.2g} m (this cell is {depth:.2f} m "
+                       "deep toward its exit)")
+    if not out:
+        return "lower c_v, raise max_speed, or split the cell"
+    return "; or ".join(out)
+
+
+def best_progress(cell: CellSpec, params: LpParams) -> float | None:
+    """Stage A of the progress objective: the cell's smallest S_l (S_l*), None if infeasible."""
+    p = replace(params, objective="progress")
+    rc = robust_constraints(cell, p)
+    lp, _ = build_lp(cell, p, rc)
+    res = solve(lp)
+    return float(res.objective) if res.status == "optimal" else None
+
+
+def _s_l_column(rc: Robust, lay: object) -> int:
+    is_clf = np.array([kd == "clf" for kd in rc.kind])
+    return int(lay.s + rc.slack[is_clf][0])  # type: ignore[attr-defined]
+
+
+def _weight_for_progress(cell: CellSpec, params: LpParams, target: float) -> float | None:
+    """Smallest w_l (to 3 significant digits, w_b kept) whose weighted optimum has S_l <=
+    ``target``; None if not even w_l = 1e6 gives it."""
+    def s_l(w: float) -> float:
+        p = replace(params, w_l=w)
+        rc = robust_constraints(cell, p)
+        lp, lay = build_lp(cell, p, rc)
+        res = solve(lp)
+        return float(res.x[_s_l_column(rc, lay)]) if res.status == "optimal" else 0.0
+
+    lo, hi = params.w_l, 1e6
+    if s_l(hi) > target:
+        return None
+    for _ in range(40):
+        if hi / lo < 1.001:
+            break
+        mid = math.sqrt(lo * hi)
+        if s_l(mid) <= target:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _largest_with_progress(cell: CellSpec, params: LpParams, target: float) -> float | None:
+    """Largest c_v[0] whose stage A reaches S_l <= ``target`` (one LP), or None."""
+    base = replace(params, c_v=(0.0,) + params.c_v[1:], objective="progress")
+    rc = robust_constraints(cell, base, vary="c_v0")
+    lp, lay = build_lp(cell, base, rc, param=True)
+    lp.cost[:] = 0.0
+    lp.cost[lay.rho] = -1.0  # maximise rho = c_v[0]
+    lp.col_lower[lay.rho] = 0.0
+    lp.col_upper[lay.rho] = 1e6
+    lp.col_upper[_s_l_column(rc, lay)] = target
+    res = solve(lp)
+    return float(res.x[lay.rho]) if res.status == "optimal" else None
+
+
+def _smallest_limit(cell: CellSpec, params: LpParams, ratio: float) -> float | None:
+    """Smallest u_max (max_speed, or max_accel for order 2) whose stage A reaches S_l <= -ratio
+    * u_max (one LP with u_max a variable), or None."""
+    base = replace(params, u_max=0.0, objective="progress")
+    rc = robust_constraints(cell, base)
+    is_input = np.array([kd == "input" for kd in rc.kind])
+    k1 = np.where(is_input, -1.0, 0.0)  # input rows: W.u - rho <= 0
+    rc = replace(rc, k1=k1, G1=np.zeros_like(rc.G1))
+    lp, lay = build_lp(cell, base, rc, param=True)
+    col = _s_l_column(rc, lay)
+    # one more row: S_l + ratio * rho <= 0
+    lp = replace(lp, n_row=lp.n_row + 1,
+                 start=np.append(lp.start, lp.start[-1] + 2).astype(lp.start.dtype),
+                 index=np.append(lp.index, [col, lay.rho]).astype(lp.index.dtype),
+                 value=np.append(lp.value, [1.0, ratio]),
+                 row_lower=np.append(lp.row_lower, -np.inf), row_upper=np.append(lp.row_upper, 0.0))
+    lp.cost[:] = 0.0
+    lp.cost[lay.rho] = 1.0  # minimise rho = u_max
+    lp.col_lower[lay.rho] = 0.0
+    lp.col_upper[lay.rho] = 1e6
+    res = solve(lp)
+    return float(res.x[lay.rho]) if res.status == "optimal" else None
+
+
+def _split_depth(cell: CellSpec, params: LpParams, target: float, depth: float) -> float | None:
+    """Largest depth (m, to about 2 %) of the slice of the cell next to its exit whose stage A
+    reaches S_l <= ``target``; None if not even a slice 5 % deep does."""
+    def ok(d: float) -> bool:
+        piece = truncated(cell, d)
+        best = best_progress(piece, params) if piece is not None else None
+        return best is not None and best <= target
+
+    lo = 0.05 * depth
+    if not ok(lo):
+        return None
+    hi = depth
+    while hi - lo > 0.02 * depth:
+        mid = (lo + hi) / 2
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def truncated(cell: CellSpec, d: float) -> CellSpec | None:
+    """The part of a face-exit cell within ``d`` of its exit (``V <= d``): its new face (the
+    cut) is shared with the rest, its landmarks are its own vertices."""
+    assert cell.exit_face is not None
+    z, p0 = exit_function(cell)
+    V = [np.asarray(v, dtype=float) for v in cell.vertices]
+    f = [float(z @ (v - p0)) - d for v in V]
+    k = len(V)
+    out: list[tuple[tuple[float, float], int]] = []  # (vertex, label of the edge leaving it)
+    for j in range(k):
+        a, b, fa, fb = V[j], V[(j + 1) % k], f[j], f[(j + 1) % k]
+        if fa <= 0:
+            out.append(((float(a[0]), float(a[1])), j))
+            if fb > 0:
+                q = a + (b - a) * (fa / (fa - fb))
+                out.append(((float(q[0]), float(q[1])), -1))  # the cut
+        elif fb <= 0:
+            q = a + (b - a) * (fa / (fa - fb))
+            out.append(((float(q[0]), float(q[1])), j))
+    kept = [pt for n, pt in enumerate(out) if pt[0] != out[(n + 1) % len(out)][0]]
+    if len(kept) < 3:
+        return None
+    verts = tuple(p for p, _ in kept)
+    labels = [lab for _, lab in kept]
+    if cell.exit_face not in labels:
+        return None
+    wall = tuple(cell.wall[lab] if lab >= 0 else False for lab in labels)
+    old = {v: n for n, v in enumerate(cell.vertices)}
+    corners = tuple((verts.index(cell.vertices[q]), m) for q, m in cell.corners
+                    if cell.vertices[q] in verts and old.get(cell.vertices[q]) == q)
+    return CellSpec(vertices=verts, landmarks=verts, exit_face=labels.index(cell.exit_face),
+                    goal_vertex=None, wall=wall, corners=corners)
+
+
+def _ceil3(x: float) -> str:
+    """x rounded up to 3 significant digits."""
+    if x <= 0:
+        return f"{x:g}"
+    scale = 10 ** (math.floor(math.log10(x)) - 2)
+    return f"{math.ceil(x / scale * (1 - 1e-12)) * scale:.3g}"

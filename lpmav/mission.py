@@ -77,13 +77,17 @@ class Vehicle:
 
 @dataclass(frozen=True, slots=True)
 class ControllerParams:
-    """Rates and weights of the per-cell LP (lp.md). ``c_b``/``c_v`` have one entry per order."""
+    """Rates, objective and weights of the per-cell LP (lp.md). ``c_b``/``c_v`` have one entry
+    per order. ``objective`` is "progress" or "weighted"; ``w_b``/``w_l`` are used only by
+    "weighted" (1.0 each by default), ``progress_share`` only by "progress"."""
 
     c_b: tuple[float, ...]
     c_v: tuple[float, ...]
     c_dyn: float
     w_b: float
     w_l: float
+    objective: str = "weighted"
+    progress_share: float = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,7 +109,10 @@ _TOP_KEYS = ("lpmav", "name", "frame", "map", "objective", "vehicle", "controlle
 _MAP_KEYS = ("boundary", "obstacles", "cells", "max_cell_size")
 _OBJECTIVE_KEYS = ("goal", "patrol", "patrol_cells")
 _VEHICLE_KEYS = ("order", "max_speed", "max_accel", "altitude", "clearance")
-_CONTROLLER_KEYS = ("c_b", "c_v", "c_dyn", "w_b", "w_l")
+_CONTROLLER_KEYS = ("c_b", "c_v", "c_dyn", "objective", "progress_share", "w_b", "w_l")
+OBJECTIVES = ("progress", "weighted")
+#: lp.md: progress mode keeps at least this share of each cell's best progress by default.
+DEFAULT_PROGRESS_SHARE = 0.5
 _DEFAULT_RATES = {1: ((0.5,), (0.1,)), 2: ((0.5, 1.0), (0.05, 1.0))}
 
 
@@ -407,7 +414,36 @@ def _controller(value: object, order: int, source: str) -> ControllerParams:
                             within=RATE_RANGE if key == "c_dyn" else WEIGHT_RANGE,
                             unit=" 1/s" if key == "c_dyn" else "")
                for key in ("c_dyn", "w_b", "w_l")}
-    return ControllerParams(c_b=c_b, c_v=c_v, **scalars)
+    objective = _lp_objective(table, source)
+    share = DEFAULT_PROGRESS_SHARE
+    if "progress_share" in table:
+        if objective != "progress":
+            raise MissionError(source, "controller.progress_share", "used only with objective: "
+                               "progress (this mission's objective is weighted"
+                               + (", since it sets w_b or w_l)" if "objective" not in table
+                                  else ")"))
+        share = _number(table["progress_share"], "controller.progress_share", source)
+        if not 0 < share <= 1:
+            raise MissionError(source, "controller.progress_share",
+                               f"expected a share in (0, 1], got {share:g}")
+    return ControllerParams(c_b=c_b, c_v=c_v, objective=objective, progress_share=share,
+                            **scalars)
+
+
+def _lp_objective(table: Mapping[str, object], source: str) -> str:
+    """mission.md: the explicit ``objective``, else weighted where w_b or w_l is given, else
+    progress."""
+    weights = [key for key in ("w_b", "w_l") if key in table]
+    if "objective" not in table:
+        return "weighted" if weights else "progress"
+    value = table["objective"]
+    if value not in OBJECTIVES:
+        raise MissionError(source, "controller.objective",
+                           f"expected progress or weighted, got {_kind(value)}")
+    if value == "progress" and weights:
+        raise MissionError(source, f"controller.{weights[0]}", "used only with objective: "
+                           "weighted (remove it, or set objective: weighted)")
+    return str(value)
 
 
 def _cells(map_: Mapping[str, object], source: str) -> tuple[tuple[Polygon, ...] | None, float | None]:

@@ -8,19 +8,22 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from . import __version__
-from .errors import CellInfeasible, PlanInfeasible, SolverError
+from .errors import CellInfeasible, NoProgress, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width
-from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, Outcome, solve_cells
+from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
+                 solve_cells)
 from .parallel import Pool
 from .mission import Goal, Mission
 from .route import Routing, route
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
-#: A face exit whose S_l is above -WEAK_PROGRESS * u_max makes no real progress (the paper's
-#: finite exit time needs S_l < 0): the planner then tries the cell's other loop-free exits.
+Stage = Callable[[str], None]
+#: A face exit whose S_l is above -WEAK_PROGRESS * u_max makes little progress: the planner then
+#: tries the cell's other loop-free exits and keeps the best. Above lp.md's progress floor
+#: (-PROGRESS_FLOOR * u_max) an exit is unusable; a cell with no usable exit fails the plan.
 WEAK_PROGRESS = 0.02
 #: A cell this many times longer than wide, which HiGHS cannot solve, is called a sliver.
 SLIVER_ASPECT = 100.0
@@ -46,17 +49,21 @@ class Timings:
     solve_s: float = 0.0
     check_s: float = 0.0
     jobs: int = 1
+    passes: int = 1
+    earlier_passes_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
 class PlanResult:
-    """The table and what produced it."""
+    """The table and what produced it. ``notes``: what the planner did on its own (refinement
+    passes), for the user to read."""
 
     table: GainTable
     decomposition: Decomposition
     routing: Routing
     timings: Timings
     warnings: tuple[str, ...]
+    notes: tuple[str, ...] = ()
 
 
 def lp_params(mission: Mission) -> LpParams:
@@ -66,7 +73,8 @@ def lp_params(mission: Mission) -> LpParams:
     assert u_max is not None
     return LpParams(order=v.order, c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b, w_l=c.w_l,
                     u_max=u_max, v_max=v.max_speed if v.order == 2 else None,
-                    clearance=v.clearance)
+                    clearance=v.clearance, objective=c.objective,
+                    progress_share=c.progress_share)
 
 
 def cell_specs(dec: Decomposition, routing: Routing) -> list[CellSpec]:
@@ -95,59 +103,86 @@ REFINE_FACTOR = 0.7
 PARALLEL_MIN_CELLS = 1500
 
 
-def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1) -> PlanResult:
-    """Plan a checked mission. Raises PlanInfeasible listing every infeasible cell.
+def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1,
+         stage: Stage | None = None) -> PlanResult:
+    """Plan a checked mission. Raises PlanInfeasible listing every cell that is infeasible or
+    makes no certified progress (ids of the final decomposition).
 
-    With ``cells: auto``, cells that cannot be made feasible are refined: the mission is
-    re-planned with a smaller ``max_cell_size`` (at most REFINE_ROUNDS times), and a warning
-    says so. ``jobs > 1`` solves the LPs of a large map in that many processes (the results are
-    the same).
+    With ``cells: auto``, cells that cannot be made feasible (or make no progress) for their
+    size are refined: the mission is re-planned with a smaller ``max_cell_size`` (at most
+    REFINE_ROUNDS times), and a note says so (``PlanResult.notes``, ``PlanInfeasible.notes``).
+    ``jobs > 1`` solves the LPs of a large map in that many processes (the results are the
+    same). ``stage(name)`` is told when decomposition, routing and the LPs start.
     """
     notes: list[str] = []
+    started = time.perf_counter()
     with Pool(jobs) as pool:
-        for _ in range(REFINE_ROUNDS):
+        for round_ in range(REFINE_ROUNDS + 1):
+            pass_started = time.perf_counter()
             try:
-                result = _plan_once(mission, progress, pool)
+                result = _plan_once(mission, progress, pool, stage,
+                                    refine=round_ < REFINE_ROUNDS)
             except _Refine as r:
-                notes.append(f"cells {list(r.cells)[:8]} were infeasible at this size: "
-                             f"re-planned with map.max_cell_size {r.size:.2f} m")
+                ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
+                at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
+                      else "the map's own cell sizes")
+                notes.append(f"re-planned with cells <= {r.size:.2g} m: {len(r.cells)} of "
+                             f"{r.n_cells} cells ({ids}) {r.why} at {at}")
                 mission = replace(mission, max_cell_size=r.size)
                 continue
-            return replace(result, warnings=tuple(notes) + result.warnings)
-        return _plan_once(mission, progress, pool, refine=False)
+            except PlanInfeasible as e:
+                e.notes = tuple(notes) + e.notes
+                raise
+            t = replace(result.timings, passes=round_ + 1,
+                        earlier_passes_s=pass_started - started)
+            return replace(result, timings=t, notes=tuple(notes) + result.notes)
+    raise AssertionError("unreachable: the last pass does not refine")
 
 
 class _Refine(Exception):
     """Auto cells too large: plan again with ``size``."""
 
-    def __init__(self, size: float, cells: tuple[int, ...]) -> None:
+    def __init__(self, size: float, cells: tuple[int, ...], n_cells: int, why: str) -> None:
         super().__init__(size)
-        self.size, self.cells = size, cells
+        self.size, self.cells, self.n_cells, self.why = size, cells, n_cells, why
 
 
-def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, *,
-               refine: bool = True) -> PlanResult:
+def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
+               stage: Stage | None = None, *, refine: bool = True) -> PlanResult:
     t0 = time.perf_counter()
+    if stage is not None:
+        stage("decomposing")
     dec = decompose(mission)
     t1 = time.perf_counter()
+    if stage is not None:
+        stage("routing")
     routing = route(mission, dec)
     t2 = time.perf_counter()
     params = lp_params(mission)
     specs = cell_specs(dec, routing)
     timing: dict[str, float] = {}
-    outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing)
+    if stage is not None:
+        stage("solving")
+    outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing,
+                                   explicit=mission.cells is not None)
     failures = [o for o in outcomes if isinstance(o, CellInfeasible)]
     if failures:
         floor = max(4 * mission.vehicle.clearance, 0.5)
-        # smaller cells help progress (depth * c_v <= u_max), not a clearance too wide for a passage
+        # smaller cells help progress (depth * c_v <= u_max), not a clearance too wide for a
+        # passage
         if refine and mission.cells is None and all(
-                f.reason.startswith("progress") for f in failures):
+                isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
             size = REFINE_FACTOR * max(diameter(dec.cells[f.cell]) for f in failures)
             if mission.max_cell_size is not None:
                 size = min(size, REFINE_FACTOR * mission.max_cell_size)
             if size >= floor:
-                raise _Refine(size, tuple(f.cell for f in failures))
-        raise PlanInfeasible(tuple(failures))
+                why = ("infeasible" if not any(isinstance(f, NoProgress) for f in failures)
+                       else "without progress" if all(isinstance(f, NoProgress)
+                                                     for f in failures)
+                       else "infeasible or without progress")
+                raise _Refine(size, tuple(f.cell for f in failures), len(dec.cells), why)
+        raise PlanInfeasible(tuple(failures), n_cells=len(dec.cells),
+                             layout=_layout(mission, dec, routing, exits))
     solutions = [o for o in outcomes if isinstance(o, CellSolution)]
     routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
     table = _table(mission, dec, routing, solutions)
@@ -163,14 +198,16 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, *,
 
 
 def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, routing: Routing,
-                 pool: Pool, progress: Progress | None,
-                 timing: dict[str, float]) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
+                 pool: Pool, progress: Progress | None, timing: dict[str, float], *,
+                 explicit: bool = True
+                 ) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
     """Every cell's LP for its routed exit; a cell whose exit is infeasible or weak tries its
     other loop-free exits, best route first, in rounds of one more exit per cell.
 
     A cell HiGHS cannot solve reliably (an undecided status, or gains that fail their
     certificate) on any exit is reported like an infeasible one, with its shape: in practice
-    it is a sliver (see ``_unsolvable``).
+    it is a sliver (see ``_unsolvable``). A face-exit cell whose best exit is above lp.md's
+    progress floor gives NoProgress with a remedy (``lpdiag.no_progress``).
     """
     n = len(specs)
     best: list[tuple[CellSolution, Exit] | None] = [None] * n
@@ -207,6 +244,7 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
         todo = again
     out: list[CellSolution | CellInfeasible] = []
     exits = list(routing.exits)
+    floor = -PROGRESS_FLOOR * params.u_max
     for i in range(n):
         found = best[i]
         if found is None:
@@ -214,12 +252,32 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
             assert failed is not None
             out.append(failed)
             continue
+        if isinstance(found[1], FaceExit) and found[0].S_l > floor:
+            out.append(_no_progress(specs[i], params, i, found, routing, explicit))
+            continue
         out.append(found[0])
         exits[i] = found[1]
         if found[1] != routing.exits[i]:
             log.info("cell %d: exit through face %s instead (the routed exit was %s)", i,
                      getattr(found[1], "face", "?"), "infeasible" if first[i] else "weak")
     return out, exits
+
+
+def _no_progress(spec: CellSpec, params: LpParams, i: int, found: tuple[CellSolution, Exit],
+                 routing: Routing, explicit: bool) -> NoProgress:
+    """lp.md's progress floor failed on every exit of cell i: what, and the remedy."""
+    from .lpdiag import no_progress  # a few more LPs, for failing cells only
+    sol, exit_ = found
+    assert isinstance(exit_, FaceExit)
+    cell = replace(spec, exit_face=exit_.face)
+    on_loop = i in routing.cycle
+    where = (f"on the patrol loop cannot make progress to cell {exit_.next}" if on_loop
+             else f"cannot make progress to its exit (face {exit_.face}, to cell {exit_.next})")
+    tried = "" if on_loop else " on any loop-free exit"
+    remedy = no_progress(cell, params, sol.S_l, explicit=explicit)
+    return NoProgress(i, f"{where}: S_l = {sol.S_l:.3g} is above the progress floor "
+                      f"{-PROGRESS_FLOOR * params.u_max:.3g} ({PROGRESS_FLOOR:g} * u_max){tried}; "
+                      f"{remedy}")
 
 
 def _unsolvable(cell: CellSpec, error: SolverError) -> CellInfeasible:
@@ -259,16 +317,42 @@ def _table(mission: Mission, dec: Decomposition, routing: Routing,
             S_b=sol.S_b, S_l=sol.S_l, objective=sol.objective,
             margins=CellMargins(m.wall_m, m.progress_m, m.exit_time_s), depth_m=sol.depth_m,
             corners=dec.corners[i] if v.clearance > 0 else (),  # lp.md: only with a clearance
-            lp_objective=sol.lp_objective, solve_s=sol.solve_s))
+            lp_objective=sol.lp_objective, solve_s=sol.solve_s,
+            progress_best=sol.progress_best))
+    return _table_of(mission, dec, routing, tuple(cells))
+
+
+def _table_of(mission: Mission, dec: Decomposition, routing: Routing,
+              cells: tuple[CellGains, ...]) -> GainTable:
+    v, c = mission.vehicle, mission.controller
+    params = lp_params(mission)
+    weighted = c.objective == "weighted"
     objective = (GoalObjective(routing.goal) if routing.goal is not None
                  else PatrolObjective(routing.cycle))
     return GainTable(
         mission=mission.name, frame="enu", order=v.order,
-        params=Params(c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b, w_l=c.w_l,
-                      u_max=params.u_max, v_max=params.v_max, altitude=v.altitude,
-                      clearance=v.clearance),
-        objective=objective, landmarks=dec.landmarks, cells=tuple(cells),
+        params=Params(c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b if weighted else None,
+                      w_l=c.w_l if weighted else None, u_max=params.u_max, v_max=params.v_max,
+                      altitude=v.altitude, clearance=v.clearance, objective=c.objective,
+                      progress_share=None if weighted else c.progress_share),
+        objective=objective, landmarks=dec.landmarks, cells=cells,
         lpmav_version=__version__)
+
+
+def _layout(mission: Mission, dec: Decomposition, routing: Routing,
+            exits: list[Exit]) -> GainTable:
+    """A failed plan's cells, exits and objective as a table with zero gains: for drawing only
+    (the CLI's --plot on exit status 3), never written."""
+    cells = []
+    for i, cell in enumerate(dec.cells):
+        m = len(dec.landmark_ids[i])
+        cells.append(CellGains(
+            id=i, vertices=cell,
+            neighbors=tuple((f, n) for f, n in enumerate(dec.neighbors[i]) if n is not None),
+            exit=exits[i], landmark_ids=dec.landmark_ids[i], K1=((0.0,) * (2 * m),) * 2,
+            K2=((0.0, 0.0), (0.0, 0.0)) if mission.vehicle.order == 2 else (), S_b=(),
+            S_l=0.0, objective=0.0))
+    return _table_of(mission, dec, routing, tuple(cells))
 
 
 def _warnings(mission: Mission, dec: Decomposition, routing: Routing) -> list[str]:
@@ -307,6 +391,8 @@ def export_cells(mission: Mission, dec: Decomposition) -> dict[str, Any]:
                 "obstacles": [[list(p) for p in o] for o in mission.obstacles],
                 "cells": [[list(p) for p in cell] for cell in dec.numbered]},
         "objective": objective, "vehicle": vehicle,
-        "controller": {"c_b": list(c.c_b), "c_v": list(c.c_v), "c_dyn": c.c_dyn, "w_b": c.w_b,
-                       "w_l": c.w_l},
+        "controller": {"c_b": list(c.c_b), "c_v": list(c.c_v), "c_dyn": c.c_dyn,
+                       "objective": c.objective,
+                       **({"w_b": c.w_b, "w_l": c.w_l} if c.objective == "weighted"
+                          else {"progress_share": c.progress_share})},
     }

@@ -31,11 +31,14 @@ _LABELLED = ("failsafe", "operator")
 
 
 def draw_cells(ax: Axes, cells: Sequence[Sequence[tuple[float, float]]], table: GainTable, *,
-               ids: bool = True, arrows: bool = True, title: str = "") -> None:
-    """Cells (with ids), exit arrows, the goal or the patrol cycle, walls drawn heavy."""
+               ids: bool = True, arrows: bool = True, title: str = "",
+               marked: Sequence[int] = ()) -> None:
+    """Cells (with ids), exit arrows, the goal or the patrol cycle, walls drawn heavy; cells
+    ``marked`` (a failed plan's failing cells) in red."""
     cycle = set(table.objective.cycle) if isinstance(table.objective, PatrolObjective) else set()
+    red = set(marked)
     for c, poly in zip(table.cells, cells):
-        face = "#dfe9f5" if c.id in cycle else "#f4f6f9"
+        face = "#f1a9a0" if c.id in red else "#dfe9f5" if c.id in cycle else "#f4f6f9"
         ax.add_patch(MplPolygon(poly, closed=True, facecolor=face, edgecolor=_CELL, lw=0.6))
         n = len(poly)
         nbr = dict(c.neighbors)
@@ -62,11 +65,12 @@ def draw_cells(ax: Axes, cells: Sequence[Sequence[tuple[float, float]]], table: 
         ax.set_title(title, fontsize=10)
 
 
-def plan_figure(table: GainTable, path: str | Path, *, title: str = "") -> None:
-    """The decomposed floor plan with cell ids, exits and objective."""
+def plan_figure(table: GainTable, path: str | Path, *, title: str = "",
+                marked: Sequence[int] = ()) -> None:
+    """The decomposed floor plan with cell ids, exits and objective; ``marked`` cells red."""
     fig, ax = plt.subplots(figsize=_size(table))
     draw_cells(ax, [c.vertices for c in table.cells], table,
-               title=title or f"{table.mission}: {len(table.cells)} cells")
+               title=title or f"{table.mission}: {len(table.cells)} cells", marked=marked)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

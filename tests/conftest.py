@@ -229,7 +229,11 @@ def _regressor(landmarks: np.ndarray, x: np.ndarray, order: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RefSolution:
-    """The vertex-enumeration LP's optimum, or ``status`` "infeasible"."""
+    """The vertex-enumeration LP's optimum, or ``status`` "infeasible".
+
+    ``objective``: the last objective stage's optimum (weighted: ``w_b sum S_b + w_l S_l``;
+    progress: stage B's ``sum S_b``); ``progress_best``: progress mode's stage-A ``S_l*``.
+    """
 
     status: str
     objective: float
@@ -237,14 +241,26 @@ class RefSolution:
     K2: np.ndarray
     slacks: np.ndarray  # S_b..., S_l
     l1: float
+    progress_best: float | None = None
+
+
+def _objective_mode(params: Any) -> tuple[str, float]:
+    """lp.md "The LP": the objective ("weighted" when the params do not say) and the share."""
+    mode = getattr(params, "objective", None) or "weighted"
+    share = getattr(params, "progress_share", None)
+    return mode, 0.5 if share is None else float(share)
 
 
 def vertex_lp(cell: Any, params: Any, *, fix_objective: float | None = None,
               l1_tol: float = 1e-9) -> RefSolution:
     """Solve lp.md's LP with "for all x in X" replaced by "at every vertex of X" (scipy HiGHS).
 
-    With ``fix_objective``, instead minimise sum |K1_ij| subject to the objective staying within
-    ``l1_tol * max(1, |fix_objective|)`` of it (lp.md's recommended second stage).
+    ``params.objective`` "weighted" (the default): minimise ``w_b sum S_b + w_l S_l``.
+    "progress": stage A minimises ``S_l`` (optimum ``S_l*``), stage B keeps ``S_l <= s S_l*``
+    (``s = params.progress_share``) and minimises ``sum S_b``; each stage a separate LP here.
+    With ``fix_objective``, instead minimise sum |K1_ij| subject to the last objective staying
+    within ``l1_tol * max(1, |fix_objective|)`` of it (and, progress, ``S_l <= s S_l*``):
+    lp.md's recommended last stage.
     """
     from scipy.optimize import linprog
 
@@ -253,7 +269,7 @@ def vertex_lp(cell: Any, params: Any, *, fix_objective: float | None = None,
     m = len(L)
     n_theta = 4 * m + (4 if params.order == 2 else 0)
     n_s = sum(r.slack is not None for r in rows)
-    n_t = 4 * m if fix_objective is not None else 0
+    n_t = 4 * m
     n = n_theta + n_s + n_t
     A, b = [], []
     for x in state_vertices(cell, params):
@@ -273,40 +289,66 @@ def vertex_lp(cell: Any, params: Any, *, fix_objective: float | None = None,
                 rhs = params.u_max
             A.append(a)
             b.append(rhs)
-    cost = np.zeros(n)
+    for c in range(4 * m):  # |K1_c| <= t_c (t free of cost until the L1 stage)
+        for sign in (1.0, -1.0):
+            a = np.zeros(n)
+            a[c], a[n_theta + n_s + c] = sign, -1.0
+            A.append(a)
+            b.append(0.0)
     clf = next(r.slack for r in rows if r.family == "clf")
-    for r in rows:
-        if r.slack is not None:
-            cost[n_theta + r.slack] = params.w_l if r.slack == clf else params.w_b
+    s_l = n_theta + clf
+    mode, share = _objective_mode(params)
     bounds = [(None, None)] * n_theta + [(None, 0.0)] * n_s + [(0.0, None)] * n_t
+
+    def solve(cost: np.ndarray, A: list[np.ndarray], b: list[float]) -> Any:
+        # tight first; HiGHS occasionally gives up ("Not Set", or an iteration limit) at 1e-9,
+        # and under load its threaded simplex does not always take the same path: then another
+        for method, tol in (("highs", 1e-9), ("highs", 1e-7), ("highs-ipm", 1e-9),
+                            ("highs-ds", 1e-7)):
+            options: dict[str, Any] = {"primal_feasibility_tolerance": tol,
+                                       "dual_feasibility_tolerance": tol}
+            res = linprog(cost, A_ub=np.array(A), b_ub=np.array(b), bounds=bounds,
+                          method=method, options=options)
+            if res.status in (0, 2):
+                break
+        return res
+
+    def infeasible() -> RefSolution:
+        return RefSolution("infeasible", math.nan, np.zeros(0), np.zeros(0), np.zeros(0), math.nan)
+
+    cost = np.zeros(n)
+    best = None
+    if mode == "progress":
+        cost[s_l] = 1.0  # stage A: min S_l
+        res = solve(cost, A, b)
+        if res.status == 2:
+            return infeasible()
+        assert res.status == 0, f"reference LP, stage A: status {res.status}: {res.message}"
+        best = min(0.0, float(res.fun))
+        a = np.zeros(n)
+        a[s_l] = 1.0  # stage B: S_l <= s S_l*, min sum S_b
+        A, b = A + [a], b + [share * best + l1_tol * max(1.0, abs(best))]
+        cost = np.zeros(n)
+        for r in rows:
+            if r.slack is not None and r.slack != clf:
+                cost[n_theta + r.slack] = 1.0
+    else:
+        for r in rows:
+            if r.slack is not None:
+                cost[n_theta + r.slack] = params.w_l if r.slack == clf else params.w_b
     if fix_objective is not None:
-        for c in range(4 * m):  # |K1_c| <= t_c
-            for sign in (1.0, -1.0):
-                a = np.zeros(n)
-                a[c], a[n_theta + n_s + c] = sign, -1.0
-                A.append(a)
-                b.append(0.0)
-        A.append(cost.copy())
-        b.append(fix_objective + l1_tol * max(1.0, abs(fix_objective)))
+        A, b = A + [cost.copy()], b + [fix_objective + l1_tol * max(1.0, abs(fix_objective))]
         cost = np.zeros(n)
         cost[n_theta + n_s:] = 1.0
-    # tight first; HiGHS occasionally gives up ("Not Set", or an iteration limit) at 1e-9, and
-    # under load its threaded simplex does not always take the same path: then the other method
-    for method, tol in (("highs", 1e-9), ("highs", 1e-7), ("highs-ipm", 1e-9), ("highs-ds", 1e-7)):
-        options: dict[str, Any] = {"primal_feasibility_tolerance": tol,
-                                   "dual_feasibility_tolerance": tol}
-        res = linprog(cost, A_ub=np.array(A), b_ub=np.array(b), bounds=bounds, method=method,
-                      options=options)
-        if res.status in (0, 2):
-            break
+    res = solve(cost, A, b)
     if res.status == 2:
-        return RefSolution("infeasible", math.nan, np.zeros(0), np.zeros(0), np.zeros(0), math.nan)
+        return infeasible()
     assert res.status == 0, f"reference LP: status {res.status}: {res.message}"
     theta = res.x[:n_theta]
     K1 = theta[:4 * m].reshape(2, 2 * m)
     K2 = theta[4 * m:].reshape(2, 2) if params.order == 2 else np.zeros((0, 0))
     return RefSolution("optimal", float(res.fun), K1, K2, res.x[n_theta:n_theta + n_s],
-                       float(np.abs(K1).sum()))
+                       float(np.abs(K1).sum()), best)
 
 
 def evaluate(cell: Any, params: Any, K1: Any, K2: Any, errors: np.ndarray | None = None

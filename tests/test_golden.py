@@ -25,6 +25,7 @@ def test_plan_matches_its_golden_summary(name: str) -> None:
     now = make_golden.summary(name)
     assert now["landmarks"] == golden["landmarks"]
     assert now["objective"] == golden["objective"]
+    assert now["lp"] == golden.get("lp", "weighted")
     assert len(now["cells"]) == len(golden["cells"])
     for c, g in zip(now["cells"], golden["cells"]):
         for key in ("vertices", "landmark_ids", "neighbors", "exit"):
@@ -32,3 +33,7 @@ def test_plan_matches_its_golden_summary(name: str) -> None:
         # lp.md: the optimum is unique; HiGHS reaches it to about its tolerance (1e-9)
         assert math.isclose(c["lp_objective"], g["lp_objective"], rel_tol=1e-7, abs_tol=1e-8), \
             f"cell {g['id']}: optimum {c['lp_objective']} != {g['lp_objective']}"
+        assert ("progress_best" in c) == ("progress_best" in g), f"cell {g['id']}: objective"
+        if "progress_best" in g:  # progress mode: the optimum is the pair (S_l*, sum S_b)
+            assert math.isclose(c["progress_best"], g["progress_best"], rel_tol=1e-7,
+                                abs_tol=1e-8), f"cell {g['id']}: S_l*"

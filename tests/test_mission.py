@@ -303,7 +303,7 @@ def test_auto_cells_too_large_are_refined_with_a_warning(tmp_path, capsys, missi
     path.write_text(_yaml(data), encoding="utf-8")
     assert cli.main(["plan", str(path), "-q"]) == 0
     err = capsys.readouterr().err
-    assert "re-planned with map.max_cell_size" in err
+    assert "note: re-planned with cells <= " in err and "infeasible at the map's own" in err
     table = gains.load(tmp_path / "corridor.gains.json")
     assert max(c.depth_m or 0 for c in table.cells) <= 10.0  # max_speed / c_v[0]
 

@@ -31,7 +31,8 @@ def lp_view(table: GainTable, cell: gains.CellGains) -> tuple[SimpleNamespace, S
         wall=tuple(j not in nbr for j in range(k)), corners=cell.corners)
     p = table.params
     params = SimpleNamespace(order=table.order, c_b=p.c_b, c_v=p.c_v, c_dyn=p.c_dyn, w_b=p.w_b,
-                             w_l=p.w_l, u_max=p.u_max, v_max=p.v_max, clearance=p.clearance)
+                             w_l=p.w_l, u_max=p.u_max, v_max=p.v_max, clearance=p.clearance,
+                             objective=p.objective, progress_share=p.progress_share)
     return spec, params
 
 
@@ -44,13 +45,19 @@ def assert_table_certified(table: GainTable, certificate, spec_lp) -> None:  # t
         ref = spec_lp.vertex_lp(spec, params)
         assert ref.status == "optimal", f"cell {c.id}"
         assert c.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-8), f"cell {c.id}"
+        if table.params.objective == "progress":  # lp.md: the pair (S_l*, stage B's sum S_b)
+            assert c.progress_best == pytest.approx(ref.progress_best, rel=1e-7, abs=1e-8)
+            assert c.S_l <= table.params.progress_share * c.progress_best + 1e-7, f"cell {c.id}"
+        else:
+            assert c.progress_best is None
 
 
 def assert_table_shapes(table: GainTable) -> None:
     """gains.md: keys, shapes and slack-vector lengths, from the JSON form."""
     d = json.loads(json.dumps(gains.to_dict(table)))
     assert d["lpmav_gains"] == 1 and d["frame"] == "enu" and d["order"] == table.order
-    assert set(d["params"]) >= {"c_b", "c_v", "c_dyn", "w_b", "w_l", "u_max", "v_max",
+    assert set(d["params"]) >= {"c_b", "c_v", "c_dyn", "objective", "progress_share", "w_b",
+                                "w_l", "u_max", "v_max",
                                 "altitude", "clearance"}
     assert len(d["params"]["c_b"]) == len(d["params"]["c_v"]) == table.order
     assert (d["params"]["v_max"] is None) == (table.order == 1)
@@ -77,8 +84,14 @@ def assert_table_shapes(table: GainTable) -> None:
         assert len(c["slack"]["S_b"]) == k - face_exit + n_corners + 4 * (table.order == 2)
         s = c["slack"]
         p = d["params"]
-        assert c["objective"] == pytest.approx(p["w_b"] * sum(s["S_b"]) + p["w_l"] * s["S_l"],
-                                               abs=1e-12)
+        if p["objective"] == "progress":  # gains.md: stage B's sum S_b, and S_l*
+            assert p["w_b"] is None and p["w_l"] is None and 0 < p["progress_share"] <= 1
+            assert c["objective"] == pytest.approx(sum(s["S_b"]), abs=1e-12)
+            assert c["progress_best"] <= 0
+        else:
+            assert p["progress_share"] is None and "progress_best" not in c
+            assert c["objective"] == pytest.approx(
+                p["w_b"] * sum(s["S_b"]) + p["w_l"] * s["S_l"], abs=1e-12)
         assert all(x <= 0 for x in s["S_b"]) and s["S_l"] <= 0
 
 
@@ -167,11 +180,16 @@ def _write(tmp_path: Path, name: str, filename: str = "file.yaml") -> Path:
     return path
 
 
-def test_cli_writes_name_gains_json_beside_the_mission(tmp_path, capsys):
-    """interfaces.md: default NAME.gains.json beside the mission (NAME from the file's name key)."""
+def test_cli_writes_file_name_gains_json_beside_the_mission(tmp_path, capsys):
+    """interfaces.md: default beside the mission, the mission *file's* name with .gains.json
+    (two files with the same ``name:`` must not overwrite one table)."""
     path = _write(tmp_path, "pillar")
+    other = _write(tmp_path, "pillar", "pillar2.yaml")
+    assert cli.main(["plan", str(other), "-q"]) == 0
+    assert (tmp_path / "pillar2.gains.json").exists()
     assert cli.main(["plan", str(path)]) == 0
-    out = tmp_path / "pillar.gains.json"
+    out = tmp_path / "file.gains.json"
+    assert not (tmp_path / "pillar.gains.json").exists()
     table = gains.load(out)
     assert table.mission == "pillar" and table.cells
     stdout = capsys.readouterr().out

@@ -4,7 +4,9 @@
 
 A summary keeps what any correct planner must reproduce (lp.md): the cells, their landmarks and
 exits, and each cell's optimal objective. Not ``K1`` or the individual slacks, which are not
-unique. ``tests/test_golden.py`` plans the missions again and compares.
+unique; in progress mode (lp.md) the optimum is the pair ``progress_best`` (stage A's S_l*) and
+``lp_objective`` (stage B's sum S_b). ``tests/test_golden.py`` plans the missions again and
+compares.
 """
 from __future__ import annotations
 
@@ -18,17 +20,18 @@ sys.path.insert(0, str(ROOT))
 
 from lpmav import gains, mission, plan  # noqa: E402
 
-NAMES = ("building", "office", "patrol")
+NAMES = ("building", "office", "patrol", "lroom", "lroom_patrol")
 GOLDEN = ROOT / "tests" / "golden"
 
 
 def summary(name: str) -> dict[str, Any]:
     """What is unique in the plan of ``missions/NAME.yaml``."""
     table = gains.to_dict(plan.plan(mission.load(ROOT / "missions" / f"{name}.yaml")).table)
-    keep = ("id", "vertices", "landmark_ids", "neighbors", "exit", "lp_objective")
+    keep = ("id", "vertices", "landmark_ids", "neighbors", "exit", "lp_objective",
+            "progress_best")
     return {"mission": table["mission"], "order": table["order"], "objective": table["objective"],
-            "landmarks": table["landmarks"],
-            "cells": [{k: c[k] for k in keep} for c in table["cells"]]}
+            "lp": table["params"]["objective"], "landmarks": table["landmarks"],
+            "cells": [{k: c[k] for k in keep if k in c} for c in table["cells"]]}
 
 
 def main() -> None:
