@@ -23,6 +23,12 @@ from .mission import Goal, Mission, Point, Polygon, landmarks, signed_area
 #: goal an equilibrium (paper, Proposition 3: the cone at the goal must be proper).
 MAX_GOAL_WEDGE = math.radians(170.0)
 _COLLINEAR = 1e-9  # |sin| of a turn below which three points count as collinear
+#: Layer quads are at least this many clearances deep where the free width allows: a quad
+#: shallower than the clearance can only leave through its inner face (lp.md's wall barrier).
+LAYER_FLOOR = 1.5
+#: Rounds of the layer's clash repair, and the factor a clashing spur shrinks by each round.
+CLASH_ROUNDS = 40
+CLASH_SHRINK = 0.8
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,13 +49,17 @@ class Decomposition:
     numbered: tuple[Polygon, ...]
 
 
-def decompose(mission: Mission) -> Decomposition:
-    """Cells of a checked mission (explicit or auto), the goal split done, numbered and linked."""
+def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = ()) -> Decomposition:
+    """Cells of a checked mission (explicit or auto), the goal split done, numbered and linked.
+
+    ``unmerged`` (auto cells only): regions, usually cells whose LP failed, where the layer
+    quads and triangles are left as they are instead of merged (see ``auto_cells``).
+    """
     tol = tolerances(mission.boundary).length
     if mission.cells is not None:
         cells = [tuple(c) for c in mission.cells]
     else:
-        cells = auto_cells(mission)
+        cells = auto_cells(mission, unmerged)
     if isinstance(mission.objective, Goal):
         cells = split_goal(cells, mission.objective.point, tol)
     return build(cells)
@@ -78,13 +88,14 @@ def build(cells: Sequence[Polygon]) -> Decomposition:
 
 # --- auto decomposition ---------------------------------------------------------------------
 
-def auto_cells(mission: Mission) -> list[Polygon]:
+def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polygon]:
     """Convex cells tiling the free space of a mission with ``cells: auto``.
 
     A boundary layer of quadrilaterals along every wall, the rest of the free space triangulated
     (Delaunay, with the goal and, with ``max_cell_size``, an interior lattice as Steiner points),
     then merged greedily into convex cells (Hertel-Mehlhorn, longest shared edge first) within
-    ``max_cell_size``.
+    ``max_cell_size``. Pieces whose centroid lies in one of the ``unmerged`` polygons are not
+    merged: the planner re-splits a cell that fails its LP this way (smaller cells, other exits).
     """
     free = free_space(mission)
     tol = tolerances(mission.boundary).length
@@ -94,7 +105,8 @@ def auto_cells(mission: Mission) -> list[Polygon]:
     quads, triangles = layered_mesh(free, limit, goal, tol, mission.vehicle.clearance)
     cells = [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
-    cells = _merge(cells, pool, limit, keep)
+    frozen = _inside_any(cells, pool, unmerged)
+    cells = _merge(cells, pool, limit, keep, frozen)
     return [tuple(pool.points[k] for k in cell)
             for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
 
@@ -241,34 +253,43 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
     goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
     if goal is not None and any(goal in ring for ring in rings):
         goal_room = math.inf  # a goal on a wall (a door) is a ring vertex: no quad can hold it
-    dirs, depth = [], []
+    dirs, depth, floors = [], [], []
     caster = _RayCaster(free)
     for ring in rings:
         n = len(ring)
-        d_ring, l_ring = [], []
+        d_ring, l_ring, f_ring = [], [], []
         for k in range(n):
             u, v, w = ring[k - 1], ring[k], ring[(k + 1) % n]
             m, half = _bisector(u, v, w)
             reach = caster.reach(v, m, beyond=2.5 * cap)
             d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
             length = min(cap, reach / 2.5) * (1 + 0.02 * _jitter(v))
+            # a layer quad shallower than the clearance can leave only through its inner face
+            floor = min(LAYER_FLOOR * clearance, reach / 2.2, length * 4)
             if goal is not None and math.dist(v, goal) < 3 * length + goal_room:
                 length = min(length, 0.5 * goal_room)
-            l_ring.append(length)
+                floor = min(floor, length)
+            l_ring.append(max(length, floor))
+            f_ring.append(floor)
         for _ in range(2):  # neighbours of similar depth keep the quads convex
-            l_ring = [min(l_ring[k - 1], l_ring[k], l_ring[(k + 1) % n]) * 0.5 + l_ring[k] * 0.5
+            l_ring = [max(f_ring[k], min(l_ring[k - 1], l_ring[k], l_ring[(k + 1) % n]) * 0.5
+                          + l_ring[k] * 0.5)
                       if l_ring[k] > 1.5 * min(l_ring[k - 1], l_ring[(k + 1) % n]) else l_ring[k]
                       for k in range(n)]
         dirs.append(d_ring)
         depth.append(l_ring)
-    for _ in range(16):
+        floors.append(f_ring)
+    for _ in range(CLASH_ROUNDS):
         offsets = [[(v[0] + l * f * m[0], v[1] + l * f * m[1]) for v, (m, f), l in zip(r, d, ls)]
                    for r, d, ls in zip(rings, dirs, depth)]
         bad = _layer_clashes(rings, offsets, free)
         if not bad:
             return offsets
         for ring_i, k in bad:
-            depth[ring_i][k] *= 0.5
+            # shrink gently, down to the floor first; a clash that persists there lowers it
+            if depth[ring_i][k] <= floors[ring_i][k] * (1 + 1e-9):
+                floors[ring_i][k] *= CLASH_SHRINK
+            depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, floors[ring_i][k])
     return offsets
 
 
@@ -303,15 +324,19 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= 1e-6:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
-    inside = shapely.covered_by(lines, free)
-    for j in np.flatnonzero(~inside).tolist():
-        bad.update(owner[j])
+    hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
     tree = shapely.STRtree(lines)
     left, right = tree.query(lines, predicate="intersects")
     for a, b in zip(left.tolist(), right.tolist()):
         if a < b and not set(segs[a]) & set(segs[b]):
-            bad.update(owner[a])
-            bad.update(owner[b])
+            hit += [a, b]
+    # a spur that clashes is shortened alone: the offset edges at its end move with it, and
+    # shortening their other ends too would thin a whole run of quads beside one crossing
+    spurs = {owner[j][0] for j in hit if len(owner[j]) == 1}
+    bad |= spurs
+    for j in hit:
+        if len(owner[j]) == 2 and not spurs & set(owner[j]):
+            bad.update(owner[j])
     return bad
 
 
@@ -429,14 +454,27 @@ class _VertexPool:
         return ids
 
 
+def _inside_any(cells: list[list[int]], pool: _VertexPool,
+                regions: Sequence[Polygon]) -> frozenset[int]:
+    """Indices of the cells whose centroid lies in one of ``regions``."""
+    if not regions:
+        return frozenset()
+    polys = [ShPolygon(r) for r in regions]
+    tree = shapely.STRtree(polys)
+    points = shapely.points([centroid([pool.points[k] for k in c]) for c in cells])
+    hit, _ = tree.query(points, predicate="within")
+    return frozenset(hit.tolist())
+
+
 def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
-           keep: frozenset[int] = frozenset()) -> list[list[int]]:
+           keep: frozenset[int] = frozenset(),
+           frozen: frozenset[int] = frozenset()) -> list[list[int]]:
     """Hertel-Mehlhorn: drop shared edges, longest first, while the union stays convex.
 
     The union must turn strictly at every vertex another cell also uses: a straight vertex there
     would put a face in line with a neighbour's face, and when either is an exit face the exit
     line's own barrier forbids crossing it (S_l = 0, or infeasible with a clearance). A vertex
-    in ``keep`` (the goal) never joins two of its cells.
+    in ``keep`` (the goal) never joins two of its cells; a cell in ``frozen`` joins none.
     """
     pts = pool.points
     alive: dict[int, list[int]] = dict(enumerate(cells))
@@ -450,7 +488,7 @@ def _merge(cells: list[list[int]], pool: _VertexPool, limit: float | None,
                        key=lambda e: (-math.dist(pts[e[0]], pts[e[1]]), e))
     for a, b in diagonals:
         p, q = owner.get((a, b)), owner.get((b, a))
-        if p is None or q is None or p == q:
+        if p is None or q is None or p == q or p in frozen or q in frozen:
             continue
         if keep and keep & set(alive[p]) & set(alive[q]):
             continue

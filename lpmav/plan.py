@@ -14,7 +14,7 @@ from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit,
 from .geometry import Decomposition, decompose, diameter, min_width
 from .lp import CERT_TOL, CellSolution, CellSpec, LpParams, Outcome, solve_cells
 from .parallel import Pool
-from .mission import Goal, Mission
+from .mission import Goal, Mission, Polygon
 from .route import Routing, route
 
 log = logging.getLogger(__name__)
@@ -103,18 +103,50 @@ def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1) -
     says so. ``jobs > 1`` solves the LPs of a large map in that many processes (the results are
     the same).
     """
-    notes: list[str] = []
     with Pool(jobs) as pool:
-        for _ in range(REFINE_ROUNDS):
-            try:
-                result = _plan_once(mission, progress, pool)
-            except _Refine as r:
-                notes.append(f"cells {list(r.cells)[:8]} were infeasible at this size: "
-                             f"re-planned with map.max_cell_size {r.size:.2f} m")
-                mission = replace(mission, max_cell_size=r.size)
-                continue
-            return replace(result, warnings=tuple(notes) + result.warnings)
-        return _plan_once(mission, progress, pool, refine=False)
+        return _resplit(mission, progress, pool)
+
+
+# --- re-splitting cells that fail (issue 14) ------------------------------------------------
+
+#: Auto cells whose LP fails are re-split (their pieces left unmerged) at most this many times.
+RESPLIT_ROUNDS = 3
+
+
+def _resplit(mission: Mission, progress: Progress | None, pool: Pool) -> PlanResult:
+    """``_refined``, and where auto cells still fail, again with those cells' pieces unmerged
+    (smaller cells, more exits to choose from), keeping the regions of earlier rounds."""
+    unmerged: list[Polygon] = []
+    notes: list[str] = []
+    for round_ in range(RESPLIT_ROUNDS + 1):
+        failed: list[Polygon] = []
+        try:
+            result = _refined(mission, progress, pool, unmerged,
+                              failed if round_ < RESPLIT_ROUNDS and mission.cells is None
+                              else None)
+        except PlanInfeasible:
+            if not failed:
+                raise
+            notes.append(f"{len(failed)} auto cell(s) failed their LP: re-split and re-planned")
+            unmerged += failed
+            continue
+        return replace(result, warnings=tuple(notes) + result.warnings)
+    raise AssertionError("unreachable: the last round raises or returns")
+
+
+def _refined(mission: Mission, progress: Progress | None, pool: Pool, unmerged: list[Polygon],
+             failed: list[Polygon] | None) -> PlanResult:
+    notes: list[str] = []
+    for _ in range(REFINE_ROUNDS):
+        try:
+            result = _plan_once(mission, progress, pool, unmerged=unmerged, failed=failed)
+        except _Refine as r:
+            notes.append(f"cells {list(r.cells)[:8]} were infeasible at this size: "
+                         f"re-planned with map.max_cell_size {r.size:.2f} m")
+            mission = replace(mission, max_cell_size=r.size)
+            continue
+        return replace(result, warnings=tuple(notes) + result.warnings)
+    return _plan_once(mission, progress, pool, refine=False, unmerged=unmerged, failed=failed)
 
 
 class _Refine(Exception):
@@ -126,9 +158,12 @@ class _Refine(Exception):
 
 
 def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, *,
-               refine: bool = True) -> PlanResult:
+               refine: bool = True, unmerged: list[Polygon] | None = None,
+               failed: list[Polygon] | None = None) -> PlanResult:
+    """One plan. ``unmerged``: regions of auto cells left unmerged; ``failed``, when given,
+    receives the polygons of the cells that fail before PlanInfeasible is raised."""
     t0 = time.perf_counter()
-    dec = decompose(mission)
+    dec = decompose(mission, unmerged=unmerged or ())
     t1 = time.perf_counter()
     routing = route(mission, dec)
     t2 = time.perf_counter()
@@ -147,6 +182,8 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, *,
                 size = min(size, REFINE_FACTOR * mission.max_cell_size)
             if size >= floor:
                 raise _Refine(size, tuple(f.cell for f in failures))
+        if failed is not None:
+            failed.extend(dec.cells[f.cell] for f in failures)
         raise PlanInfeasible(tuple(failures))
     solutions = [o for o in outcomes if isinstance(o, CellSolution)]
     routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
