@@ -116,8 +116,9 @@ def office(seed: int = 13) -> Office:
         _paint(img, r, 0)
     for r in unknown:
         _paint(img, r, 205)
-    inside = img == 254
-    # salt-and-pepper: single occupied specks and a few 2x2 clumps in the free space
+    # salt-and-pepper: single occupied specks and a few 2x2 clumps in the open, 3 px or more from
+    # any wall (next to a wall a false return is the wall's own raggedness, added below)
+    inside = _away_from(img == 254, img != 254, 3)
     specks = inside & (rng.random(img.shape) < 0.002)
     img[specks] = 0
     for r0, c0 in zip(*np.nonzero(inside & (rng.random(img.shape) < 0.0002))):
@@ -145,6 +146,19 @@ def office(seed: int = 13) -> Office:
                   interior=m((WALL_M, WALL_M, w - WALL_M, h - WALL_M)), goal=_pt(goal),
                   starts=tuple(_pt(p) for p in ((4.0, 4.0), (12.0, 4.0), (20.0, 4.0),
                                                 (10.0, 14.0), (26.5, 17.0))))
+
+
+def _away_from(where: np.ndarray, blocked: np.ndarray, px: int) -> np.ndarray:
+    """``where``, less the pixels within ``px`` (Chebyshev) of a ``blocked`` one."""
+    near = blocked.copy()
+    for _ in range(px):
+        grown = near.copy()
+        grown[1:, :] |= near[:-1, :]
+        grown[:-1, :] |= near[1:, :]
+        grown[:, 1:] |= near[:, :-1]
+        grown[:, :-1] |= near[:, 1:]
+        near = grown
+    return where & ~near
 
 
 def _pt(p: tuple[float, float]) -> tuple[float, float]:

@@ -147,7 +147,7 @@ def _name(file_name: str) -> str:
 
 def _deepest_point(free: Polygon) -> Point:
     """The point farthest from every wall (a goal where none is given)."""
-    from shapely import polylabel
+    from shapely.ops import polylabel
     p = polylabel(free, tolerance=0.01)
     return (round(p.x, 2), round(p.y, 2))
 

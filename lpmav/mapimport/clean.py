@@ -10,7 +10,9 @@ Pure: geometry in, geometry and counts out. The steps, in order:
    and a mitred one (which keeps corners exact) closes diagonal gaps up to sqrt(2) wider than
    asked, so the closed set is their intersection: what both close. That is exact on the walls
    and closes a gap iff it is narrower than ``min_gap_m`` (up to the disc's polygonal
-   approximation, 0.2 % of the radius);
+   approximation, 0.2 % of the radius). Openings in walls thinner than the disc, which the
+   closing leaves open (discs reach in from both sides), are plugged where the disc centres'
+   free space is not connected through them (``_plugs``);
 3. *region*: the free region containing the given points (the goal or the patrol waypoints), or
    the largest; the others are dropped;
 4. *simplify*: Douglas-Peucker within ``tolerance_m`` keeping the topology, then an opening by
@@ -122,9 +124,32 @@ def close_gaps(regions: list[Polygon], min_gap: float) -> tuple[BaseGeometry, li
     # the two closings meet the walls on slightly different polygons: keep only real pieces
     floor = (min_gap / 100.0) ** 2
     pieces = [p for p in polygons(added) if p.area > floor and _thickness(p) > min_gap / 200.0]
+    pieces += _plugs(free, r, floor)
     if not pieces:
         return free, []
     return free.difference(shapely.union_all(pieces)), pieces
+
+
+def _plugs(free: BaseGeometry, r: float, floor: float) -> list[Polygon]:
+    """Plugs for openings in thin walls that a disc of radius ``r`` cannot pass.
+
+    The closing above fills what no disc reaches; in a doorway narrower than the disc through a
+    wall thinner than it, discs poke in from both sides and reach every point, yet none passes.
+    Passage is connectivity of the eroded free space (the disc centres): where the dilations of
+    two of its components overlap, the overlap is the opening, and it is closed.
+    """
+    centres = polygons(free.buffer(-r, quad_segs=16))
+    if len(centres) < 2:
+        return []
+    reach = [c.buffer(r, quad_segs=16) for c in centres]
+    tree = shapely.STRtree(reach)
+    left, right = tree.query(reach, predicate="intersects")
+    overlaps = [reach[i].intersection(reach[j]) for i, j in zip(left.tolist(), right.tolist())
+                if i < j]
+    if not overlaps:
+        return []
+    plugs = shapely.union_all(overlaps).intersection(free)
+    return [p for p in polygons(plugs) if p.area > floor]
 
 
 def _thickness(p: Polygon) -> float:
