@@ -287,3 +287,20 @@ def test_written_mission_is_yaml_with_flow_vertices(tmp_path: Path) -> None:
     data = yaml.safe_load(out.read_text())
     assert data["objective"] == {"patrol": [[2.0, 2.0], [18.0, 2.0], [3.0, 22.0]]}
     assert data["map"]["cells"] == "auto"
+
+
+# --- the imported drawings plan and simulate ---------------------------------------------------
+
+@pytest.mark.parametrize("name, goal, starts", [
+    ("floor_plan.dxf", drawings.FLOOR_GOAL, drawings.FLOOR_STARTS),
+    ("yard.geojson", drawings.YARD_GOAL, drawings.YARD_STARTS)])
+def test_imported_drawing_plans_and_simulates(tmp_path: Path, name: str,
+                                              goal: tuple[float, float],
+                                              starts: tuple[tuple[float, float], ...]) -> None:
+    """Imported as it is, planned with the default objective; the sim reaches the goal from
+    every start (a grid over every cell) without touching a wall."""
+    out, gains = tmp_path / "m.yaml", tmp_path / "m.gains.json"
+    assert cli.main(["import", str(MAPS / name), "-o", str(out), "--goal",
+                     f"{goal[0]},{goal[1]}"]) == 0
+    assert cli.main(["plan", str(out), "-o", str(gains), "-q"]) == 0
+    assert cli.main(["sim", str(gains), "-q"]) == 0
