@@ -10,7 +10,7 @@ import pytest
 import shapely
 import shapely.ops
 import yaml
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import LineString, Polygon
 
 from lpmav import cli, mapimport, mission
 from lpmav.errors import MapError
@@ -19,8 +19,8 @@ from lpmav.mapimport.geojson import enu
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
-import gen_floor_drawings as drawings  # noqa: E402
-import gen_office_grid as office_gen  # noqa: E402
+import gen_floor_drawings as drawings
+import gen_office_grid as office_gen
 
 MAPS = ROOT / "missions" / "maps"
 

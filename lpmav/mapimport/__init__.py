@@ -16,7 +16,7 @@ from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
 from ..errors import MapError, MissionError
-from .clean import CleanOptions, Cleaned, clean, vertex_count
+from .clean import Cleaned, CleanOptions, clean, vertex_count
 
 Point = tuple[float, float]
 Kind = Literal["grid", "dxf", "geojson"]
@@ -188,12 +188,12 @@ def header_text(source: Source, cleaned: Cleaned, copts: CleanOptions, options: 
              + (f"; dropped {len(cleaned.dropped)} other region(s) of "
                 f"{sum(p.area for p in cleaned.dropped):.1f} m^2" if cleaned.dropped else "")
              + ".",
-             f"Dropped {len(cleaned.specks)} speck(s) smaller than {copts.min_area_m2:g} m^2; "
-             f"closed {len(cleaned.closed)} gap(s) and notch(es) narrower than {copts.min_gap_m:g} m "
-             f"({area:.2f} m^2) (--min-area, --min-gap).",
-             f"Walls simplified within {copts.tolerance_m:g} m (--tolerance): "
-             f"{cleaned.vertices_before} -> {cleaned.vertices_after} vertices, "
-             f"{len(cleaned.free.interiors)} obstacle(s)."]
+             (f"Dropped {len(cleaned.specks)} speck(s) smaller than {copts.min_area_m2:g} m^2; "
+              f"closed {len(cleaned.closed)} gap(s) and notch(es) narrower than "
+              f"{copts.min_gap_m:g} m ({area:.2f} m^2) (--min-area, --min-gap)."),
+             (f"Walls simplified within {copts.tolerance_m:g} m (--tolerance): "
+              f"{cleaned.vertices_before} -> {cleaned.vertices_after} vertices, "
+              f"{len(cleaned.free.interiors)} obstacle(s).")]
     if chosen_goal is not None:
         lines.append(f"No --goal given: the goal is the point farthest from the walls, "
                      f"[{chosen_goal[0]:g}, {chosen_goal[1]:g}].")
@@ -205,7 +205,7 @@ def yaml_text(imported: Imported) -> str:
     """The mission file's text: the header comment, then the mission in flow-style vertices."""
     import yaml
     body = yaml.safe_dump(imported.data, sort_keys=False, default_flow_style=None, width=100)
-    return imported.header + body
+    return imported.header + str(body)
 
 
 def check(imported: Imported, out_name: str) -> None:
@@ -223,5 +223,15 @@ def vertices(imported: Imported) -> int:
     return vertex_count(imported.cleaned.free)
 
 
-__all__ = ["ImportOptions", "Imported", "Source", "check", "import_map", "kind_of", "read",
-           "resolve", "yaml_text", "math"]
+__all__ = [
+    "ImportOptions",
+    "Imported",
+    "Source",
+    "check",
+    "import_map",
+    "kind_of",
+    "math",
+    "read",
+    "resolve",
+    "yaml_text",
+]

@@ -26,7 +26,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import shapely
-from shapely.geometry import MultiPolygon, Point as ShPoint, Polygon
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry import Point as ShPoint
 from shapely.geometry.base import BaseGeometry
 
 from ..errors import MapError
@@ -153,7 +154,7 @@ def _plugs(free: BaseGeometry, r: float, floor: float) -> list[Polygon]:
 
 
 def _thickness(p: Polygon) -> float:
-    return 2.0 * p.area / max(p.length, 1e-12)
+    return float(2.0 * p.area / max(p.length, 1e-12))
 
 
 def _region(regions: list[Polygon], points: Sequence[Point], unspecked: list[Polygon],

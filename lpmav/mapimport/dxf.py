@@ -29,13 +29,14 @@ _OPEN = ("LINE", "ARC", "LWPOLYLINE", "POLYLINE", "SPLINE", "ELLIPSE")
 
 def read_source(path: Path, *, layers: Sequence[str] | None, scale: float | None) -> Source:
     """Read a DXF file into a raw free space (metres)."""
-    import ezdxf
+    from ezdxf.filemanagement import readfile
+    from ezdxf.lldxf.const import DXFError
 
     try:
-        doc = ezdxf.readfile(path)
+        doc = readfile(path)
     except FileNotFoundError:
         raise MapError(path.name, "file does not exist") from None
-    except (OSError, ezdxf.DXFError) as e:
+    except (OSError, DXFError) as e:
         raise MapError(path.name, f"not a readable DXF file ({' '.join(str(e).split())})") from None
     msp = doc.modelspace()
     counts = Counter(e.dxf.layer for e in msp if e.dxftype() in _CLOSED + _OPEN)

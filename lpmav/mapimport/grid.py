@@ -17,7 +17,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -124,7 +124,8 @@ def occupancy(pixels: np.ndarray, meta: GridMeta, *, max_value: int = 255) -> np
 
 def free_mask(values: np.ndarray, *, unknown_free: bool = False) -> np.ndarray:
     """True where lpmav may fly: value 0, or -1 too with ``unknown_free``."""
-    return (values == FREE) | ((values == UNKNOWN) if unknown_free else False)
+    free: np.ndarray = values == FREE
+    return free | (values == UNKNOWN) if unknown_free else free
 
 
 def read_meta(path: Path) -> GridMeta:
@@ -138,16 +139,17 @@ def read_meta(path: Path) -> GridMeta:
 
 def read_image(path: Path, source: str) -> tuple[np.ndarray, int]:
     """The pixels of a PGM/PNG/BMP (rows top first) and their maximum value (255 or 65535)."""
-    from PIL import Image, UnidentifiedImageError   # Pillow comes with matplotlib
+    from PIL import Image, UnidentifiedImageError  # Pillow comes with matplotlib
 
     try:
         with Image.open(path) as im:
             im.load()
             if im.mode in ("I;16", "I;16B", "I"):
                 return np.asarray(im, dtype=np.int64), 65535
-            if im.mode not in ("L", "LA", "RGB", "RGBA"):
-                im = im.convert("RGBA" if "A" in im.mode or "transparency" in im.info else "RGB")
-            return np.asarray(im), 255
+            if im.mode in ("L", "LA", "RGB", "RGBA"):
+                return np.asarray(im), 255
+            rgb = im.convert("RGBA" if "A" in im.mode or "transparency" in im.info else "RGB")
+            return np.asarray(rgb), 255
     except FileNotFoundError:
         raise MapError(source, f"image: {path} does not exist") from None
     except (OSError, UnidentifiedImageError, ValueError) as e:
@@ -183,7 +185,8 @@ def mask_polygons(mask: np.ndarray, resolution: float) -> list[Polygon]:
     ys = np.arange(z.shape[0]) - 0.5
     gen = contourpy.contour_generator(xs, ys, z, fill_type=contourpy.FillType.OuterOffset,
                                       name="serial")
-    points, offsets = gen.filled(0.5 + 1e-6, 2.0)
+    filled: Any = gen.filled(0.5 + 1e-6, 2.0)
+    points, offsets = filled[0], filled[1]
     out = []
     for pts, offs in zip(points, offsets):
         rings = [_staircase(pts[offs[i]:offs[i + 1]]) * resolution for i in range(len(offs) - 1)]
@@ -256,6 +259,6 @@ def _grey_note(pixels: np.ndarray, values: np.ndarray, meta: GridMeta,
     if not grey.any() or not (values[grey] == FREE).all():
         return ()
     share = 100.0 * grey.mean()
-    return (f"warning: {source}: free_thresh {meta.free_thresh:g} reads the grey 205 pixels "
-            f"({share:.0f} % of the map: map_saver's 'unknown') as free, as map_server does; "
-            "pass --free-thresh 0.196 to treat them as unknown",)
+    return ((f"warning: {source}: free_thresh {meta.free_thresh:g} reads the grey 205 pixels "
+             f"({share:.0f} % of the map: map_saver's 'unknown') as free, as map_server does; "
+             "pass --free-thresh 0.196 to treat them as unknown"),)

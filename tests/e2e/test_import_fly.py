@@ -13,7 +13,7 @@ from .test_fly import Launcher, assert_goal_reached, launch  # noqa: F401  (fixt
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tools"))
-import gen_floor_drawings as drawings  # noqa: E402
+import gen_floor_drawings as drawings
 
 
 def _planned(tmp: Path, source: str, goal: tuple[float, float]) -> tuple[Path, Path]:
