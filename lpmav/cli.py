@@ -516,6 +516,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         progress.close()
     out = args.output or default_output(args.mission)
     gains.save(result.table, out)
+    if args.export_cells is not None:  # the cells of the table (refinement may have changed them)
+        _write_yaml(args.export_cells, plan.export_cells(m, result.decomposition))
     for note in result.notes:
         print(f"note: {note}", file=sys.stderr)
     for w in result.warnings:
@@ -755,7 +757,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import subprocess
 
     from . import gains, mission, plan
-    from .geometry import decompose
 
     shipped = Path(__file__).resolve().parent.parent / "missions"
     path = args.mission or shipped / "building.yaml"
@@ -767,7 +768,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     table_path = out / f"{m.name}.gains.json"
     gains.save(result.table, table_path)
     world = out / f"{m.name}.world.yaml"
-    _write_yaml(world, plan.export_cells(m, decompose(m)))
+    _write_yaml(world, plan.export_cells(m, result.decomposition))  # the table's own cells
     from .plot import plan_figure
     plan_figure(result.table, out / f"{m.name}.cells.png")
     print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")

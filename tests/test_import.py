@@ -12,6 +12,7 @@ import shapely.ops
 import yaml
 from shapely.geometry import LineString, Polygon
 
+import lpmav
 from lpmav import cli, mapimport, mission
 from lpmav.errors import MapError
 from lpmav.mapimport import grid
@@ -302,5 +303,9 @@ def test_imported_drawing_plans_and_simulates(tmp_path: Path, name: str,
     out, gains = tmp_path / "m.yaml", tmp_path / "m.gains.json"
     assert cli.main(["import", str(MAPS / name), "-o", str(out), "--goal",
                      f"{goal[0]},{goal[1]}"]) == 0
-    assert cli.main(["plan", str(out), "-o", str(gains), "-q"]) == 0
+    world = tmp_path / "m.world.yaml"
+    assert cli.main(["plan", str(out), "-o", str(gains), "--export-cells", str(world), "-q"]) == 0
     assert cli.main(["sim", str(gains), "-q"]) == 0
+    # the exported world holds the table's cells, also when the planner refined them
+    table = lpmav.load_gains(gains)
+    assert [tuple(c) for c in mission.load(world).cells or ()] == [c.vertices for c in table.cells]
