@@ -120,19 +120,9 @@ def test_office_walls_within_a_pixel_and_the_tolerance(office: tuple[office_gen.
     o, path = office
     imp = _import(path, goal=o.goal)
     free, truth = imp.cleaned.free, _expected_free(o, imp.options.min_gap_m)
-    # one pixel of ragged wall plus the tolerance; in an inside corner that pixel sits on the
-    # diagonal, sqrt(2) pixels from the corner point
-    limit = office_gen.RES_M * 2 ** 0.5 + imp.options.tolerance_m
-    hausdorff = free.boundary.hausdorff_distance(truth.boundary)
-    assert hausdorff <= limit
-    # away from the corners the walls keep one pixel plus the tolerance: compare the wall
-    # faces' middle halves
-    faces = [shapely.ops.substring(LineString(s), 0.25, 0.75, normalized=True)
-             for ring in (truth.exterior, *truth.interiors)
-             for s in zip(ring.coords[:-1], ring.coords[1:]) if LineString(s).length > 1.0]
-    assert max(free.boundary.distance(f.interpolate(t, normalized=True))
-               for f in faces for t in (0.0, 0.25, 0.5, 0.75, 1.0)) <= (
-        office_gen.RES_M + imp.options.tolerance_m)
+    # one pixel of ragged wall plus the tolerance
+    limit = office_gen.RES_M + imp.options.tolerance_m
+    assert free.boundary.hausdorff_distance(truth.boundary) <= limit
     assert free.symmetric_difference(truth).area < 0.02 * truth.area
     assert len(free.interiors) == len(truth.interiors)
 

@@ -25,7 +25,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import shapely
+import shapely.affinity
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry import Point as ShPoint
 from shapely.geometry.base import BaseGeometry
@@ -35,6 +37,8 @@ from ..errors import MapError
 Point = tuple[float, float]
 #: Walls closer than this (m) after simplification are opened apart (mission.md: obstacles apart).
 SEPARATION_M = 1e-4
+#: Main wall directions within this (degrees) of the map's axes are taken as the axes.
+AXES_DEG = 1.0
 _MITRE = {"join_style": "mitre", "mitre_limit": 10.0}
 
 
@@ -93,7 +97,8 @@ def clean(free: BaseGeometry, options: CleanOptions, points: Sequence[Point], *,
     dropped = tuple(r for r in regions if r is not keep and r.area >= options.min_area_m2)
     near = keep.buffer(options.min_gap_m)
     closed = [p for p in closed if near.intersects(p)]
-    simple = separate(keep.simplify(options.tolerance_m, preserve_topology=True), points)
+    simple = keep.simplify(options.tolerance_m, preserve_topology=True)
+    simple = separate(rectify(simple, options.tolerance_m, raw=keep), points)
     return Cleaned(free=simple, specks=tuple(specks), closed=tuple(closed), dropped=dropped,
                    vertices_before=before, vertices_after=vertex_count(simple))
 
@@ -198,6 +203,107 @@ def _why_not_free(pt: Point, k: int, n: int, unspecked: list[Polygon], closed: l
         return (f"{what} is in a region narrower than --min-gap {options.min_gap_m:g} m; move "
                 "it or lower --min-gap")
     return f"{what} is in an obstacle (occupied or unknown space); move it into the free space"
+
+
+def rectify(free: Polygon, tolerance: float, *, max_angle_deg: float = 3.0,
+            raw: BaseGeometry | None = None) -> Polygon:
+    """Walls nearly along the floor's two main directions made exactly straight and square.
+
+    The main directions are the length-weighted mean of the edge angles modulo 90 degrees (a
+    floor's walls are mostly at right angles), the map's own axes when within AXES_DEG. An edge
+    within ``max_angle_deg`` of one of them whose ends differ across it by at most ``tolerance``
+    is put on one line, at the mean of its ends; a vertex between two such edges of the two
+    directions becomes their exact corner. A short diagonal that simplification cut across such
+    a corner is put back to the corner when the ``raw`` outline passes within ``tolerance`` of
+    it. The result is returned only if it is a valid polygon of the same holes; else ``free``.
+    """
+    rings = [np.asarray(r.coords)[:-1] for r in (free.exterior, *free.interiors)]
+    edges = np.concatenate([np.roll(r, -1, axis=0) - r for r in rings])
+    length = np.hypot(edges[:, 0], edges[:, 1])
+    four = 4.0 * np.arctan2(edges[:, 1], edges[:, 0])
+    theta = math.atan2(float((length * np.sin(four)).sum()),
+                       float((length * np.cos(four)).sum())) / 4.0
+    # again from the edges near those directions only (diagonals pull the mean)
+    near = np.abs(np.angle(np.exp(1j * (four - 4.0 * theta)))) <= 4.0 * math.radians(max_angle_deg)
+    if near.any():
+        theta = math.atan2(float((length * np.sin(four))[near].sum()),
+                           float((length * np.cos(four))[near].sum())) / 4.0
+    if abs(theta) < math.radians(AXES_DEG):
+        theta = 0.0    # square to the map's own axes, as SLAM maps and drawings usually are
+    c, s = math.cos(theta), math.sin(theta)
+    outline = None if raw is None else shapely.affinity.rotate(
+        raw.boundary, -theta, origin=(0.0, 0.0), use_radians=True)
+    fixed = [_rectify_ring(r @ np.array([[c, -s], [s, c]]), tolerance, max_angle_deg, outline)
+             @ np.array([[c, s], [-s, c]]) for r in rings]
+    out = Polygon(fixed[0], fixed[1:]).simplify(0)
+    if (not isinstance(out, Polygon) or not out.is_valid
+            or len(out.interiors) != len(free.interiors)):
+        return free
+    return out
+
+
+def _rectify_ring(r: np.ndarray, tolerance: float, max_angle_deg: float,
+                  outline: BaseGeometry | None) -> np.ndarray:
+    """One ring in the frame of the main directions (x, y): snap near-axis edges."""
+    nxt = np.roll(r, -1, axis=0)
+    d = nxt - r
+    slope = math.tan(math.radians(max_angle_deg))
+    horizontal = (np.abs(d[:, 1]) <= slope * np.abs(d[:, 0])) & (np.abs(d[:, 1]) <= tolerance)
+    vertical = (np.abs(d[:, 0]) <= slope * np.abs(d[:, 1])) & (np.abs(d[:, 0]) <= tolerance)
+    out = r.copy()
+    n = len(r)
+    for axis, snap in ((1, horizontal), (0, vertical)):
+        # a run of consecutive snapped edges lies on one line: its ends' mean, by length
+        runs = _runs(snap)
+        for start, count in runs:
+            idx = [(start + k) % n for k in range(count + 1)]
+            w = np.array([np.hypot(*d[i]) for i in idx[:-1]])
+            mid = np.array([(r[i, axis] + r[(i + 1) % n, axis]) / 2 for i in idx[:-1]])
+            out[idx, axis] = float((w * mid).sum() / max(w.sum(), 1e-12))
+    if outline is not None:
+        _square_corners(out, horizontal, vertical, tolerance, outline)
+    return out
+
+
+def _square_corners(r: np.ndarray, horizontal: np.ndarray, vertical: np.ndarray,
+                    tolerance: float, outline: BaseGeometry) -> None:
+    """Put back the corners cut by short diagonals between a horizontal and a vertical edge."""
+    n = len(r)
+    straight = horizontal | vertical
+    for i in range(n):
+        before, after = (i - 1) % n, (i + 1) % n
+        if straight[i] or not (straight[before] and straight[after]):
+            continue
+        if horizontal[before] == horizontal[after]:
+            continue
+        a, b = r[i], r[after]
+        if math.hypot(*(b - a)) > 6.0 * tolerance:
+            continue
+        corner = (np.array([b[0], a[1]]) if horizontal[before] else np.array([a[0], b[1]]))
+        if outline.distance(ShPoint(corner)) <= tolerance:
+            r[i] = corner
+            r[after] = corner
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal cyclic runs of True: (first index, length)."""
+    n = len(flags)
+    if flags.all():
+        return [(0, n)]
+    runs = []
+    k = 0
+    start = int(np.argmin(flags))      # a False: runs do not wrap past it
+    while k < n:
+        i = (start + k) % n
+        if flags[i]:
+            j = k
+            while j < n and flags[(start + j) % n]:
+                j += 1
+            runs.append((i, j - k))
+            k = j
+        else:
+            k += 1
+    return runs
 
 
 def separate(free: BaseGeometry, points: Sequence[Point]) -> Polygon:
