@@ -57,6 +57,10 @@ def _error(text: str) -> None:
         print(f"  {line}", file=sys.stderr)
 
 
+#: Failing cells listed one by one in plan's error; the rest by id only.
+_SHOWN = 12
+
+
 def _infeasible_text(e: PlanInfeasible) -> str:
     from .errors import NoProgress
     stuck = sum(isinstance(c, NoProgress) for c in e.cells)
@@ -64,7 +68,14 @@ def _infeasible_text(e: PlanInfeasible) -> str:
             else f"infeasible or without certified progress ({stuck} without progress)")
     of = f" of the final {e.n_cells}-cell decomposition" if e.n_cells else ""
     lines = [f"{len(e.cells)} cell(s){of} {what}; the gain table was not written"]
-    lines += [str(c) for c in e.cells]
+    if e.summary:
+        lines.append(e.summary)
+    shown = e.cells if len(e.cells) <= _SHOWN + 2 else e.cells[:_SHOWN]
+    lines += [str(c) for c in shown]
+    if len(shown) < len(e.cells):
+        rest = [c.cell for c in e.cells[len(shown):]]
+        ids = ", ".join(map(str, rest[:40])) + (", ..." if len(rest) > 40 else "")
+        lines.append(f"... and {len(rest)} more cells ({ids}), of the same kinds")
     lines += [f"note: {n}" for n in e.notes]
     if e.notes:
         lines.append("(cell ids are those of the final decomposition: lpmav plan --plot "

@@ -70,10 +70,11 @@ class PlanInfeasible(LpmavError):
     exit_status = 3
 
     def __init__(self, cells: tuple[CellInfeasible, ...], *, n_cells: int = 0,
-                 notes: tuple[str, ...] = (), layout: object = None) -> None:
+                 notes: tuple[str, ...] = (), layout: object = None, summary: str = "") -> None:
         lines = "; ".join(str(c) for c in cells)
         super().__init__(f"{len(cells)} cell(s) infeasible, gain table not written: {lines}")
         self.cells, self.n_cells, self.notes, self.layout = cells, n_cells, notes, layout
+        self.summary = summary
 
 
 class UsageError(LpmavError):

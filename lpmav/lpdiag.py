@@ -287,3 +287,15 @@ def _ceil3(x: float) -> str:
         return f"{x:g}"
     scale = 10 ** (math.floor(math.log10(x)) - 2)
     return f"{math.ceil(x / scale * (1 - 1e-12)) * scale:.3g}"
+
+
+def progress_limits(cell: CellSpec, params: LpParams) -> dict[str, float | None]:
+    """The largest ``c_v[0]`` and the smallest ``u_max`` with which the cell's stage A passes
+    lp.md's progress floor (for the share of progress mode; a goal cell: is feasible), one LP
+    each; None where none does."""
+    cell = centred(cell)
+    share = params.progress_share if params.objective == "progress" else 1.0
+    # a goal cell has no floor (its S_l is 0): it only has to be feasible
+    ratio = PROGRESS_FLOOR / share if cell.exit_face is not None else 0.0
+    return {"c_v0": _largest_with_progress(cell, params, -ratio * params.u_max),
+            "u_max": _smallest_limit(cell, params, ratio)}

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -182,7 +183,8 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
                        else "infeasible or without progress")
                 raise _Refine(size, tuple(f.cell for f in failures), len(dec.cells), why)
         raise PlanInfeasible(tuple(failures), n_cells=len(dec.cells),
-                             layout=_layout(mission, dec, routing, exits))
+                             layout=_layout(mission, dec, routing, exits),
+                             summary=_summary(mission, params, dec, specs, exits, failures))
     solutions = [o for o in outcomes if isinstance(o, CellSolution)]
     routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
     table = _table(mission, dec, routing, solutions)
@@ -245,6 +247,7 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
     out: list[CellSolution | CellInfeasible] = []
     exits = list(routing.exits)
     floor = -PROGRESS_FLOOR * params.u_max
+    stuck = 0
     for i in range(n):
         found = best[i]
         if found is None:
@@ -253,7 +256,10 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
             out.append(failed)
             continue
         if isinstance(found[1], FaceExit) and found[0].S_l > floor:
-            out.append(_no_progress(specs[i], params, i, found, routing, explicit))
+            stuck += 1
+            out.append(_no_progress(specs[i], params, i, found, routing, explicit,
+                                    remedy=stuck <= DETAILED_FAILURES))
+            exits[i] = found[1]
             continue
         out.append(found[0])
         exits[i] = found[1]
@@ -263,8 +269,13 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
     return out, exits
 
 
+#: Failing cells whose remedies are computed one by one (a few dozen LPs each) and printed in
+#: full; the others are summarised (``_summary``).
+DETAILED_FAILURES = 12
+
+
 def _no_progress(spec: CellSpec, params: LpParams, i: int, found: tuple[CellSolution, Exit],
-                 routing: Routing, explicit: bool) -> NoProgress:
+                 routing: Routing, explicit: bool, *, remedy: bool = True) -> NoProgress:
     """lp.md's progress floor failed on every exit of cell i: what, and the remedy."""
     from .lpdiag import no_progress  # a few more LPs, for failing cells only
     sol, exit_ = found
@@ -274,10 +285,56 @@ def _no_progress(spec: CellSpec, params: LpParams, i: int, found: tuple[CellSolu
     where = (f"on the patrol loop cannot make progress to cell {exit_.next}" if on_loop
              else f"cannot make progress to its exit (face {exit_.face}, to cell {exit_.next})")
     tried = "" if on_loop else " on any loop-free exit"
-    remedy = no_progress(cell, params, sol.S_l, explicit=explicit)
+    text = (no_progress(cell, params, sol.S_l, explicit=explicit) if remedy
+            else "lower c_v, raise max_speed, or split the cell (see the remedies above)")
     return NoProgress(i, f"{where}: S_l = {sol.S_l:.3g} is above the progress floor "
                       f"{-PROGRESS_FLOOR * params.u_max:.3g} ({PROGRESS_FLOOR:g} * u_max){tried}; "
-                      f"{remedy}")
+                      f"{text}")
+
+
+def _summary(mission: Mission, params: LpParams, dec: Decomposition, specs: list[CellSpec],
+             exits: list[Exit], failures: list[CellInfeasible]) -> str:
+    """One remedy for every failing cell at once, where the failures are all about progress:
+    the c_v[0] and the max_speed (max_accel) with which every one of them passes lp.md's
+    progress floor (two LPs a cell); and why auto cells were not refined further."""
+    from .lpdiag import progress_limits
+    if not all(isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
+        return ""
+    c_v0: list[float] = []
+    u_max: list[float] = []
+    neither: list[int] = []
+    for f in failures:
+        e = exits[f.cell]
+        spec = replace(specs[f.cell], exit_face=e.face) if isinstance(e, FaceExit) else specs[f.cell]
+        limits = progress_limits(spec, params)
+        if limits["c_v0"] is not None and limits["c_v0"] > 0:
+            c_v0.append(limits["c_v0"])
+        if limits["u_max"] is not None:
+            u_max.append(limits["u_max"])
+        if (limits["c_v0"] is None or limits["c_v0"] <= 0) and limits["u_max"] is None:
+            neither.append(f.cell)
+    limit = "max_speed" if params.order == 1 else "max_accel"
+    n = len(failures)
+    parts = []
+    if c_v0:
+        who = "all" if len(c_v0) == n else f"{len(c_v0)} of the"
+        parts.append(f"{who} {n} failing cells pass with c_v[0] <= "
+                     f"{math.floor(min(c_v0) * 1000) / 1000:g} (it is {params.c_v[0]:g})")
+    if u_max:
+        who = "all" if len(u_max) == n else f"{len(u_max)} of the"
+        parts.append(f"{who} {n} pass with {limit} >= {math.ceil(max(u_max) * 1000) / 1000:g} "
+                     f"(it is {params.u_max:g})")
+    if neither:
+        ids = ", ".join(map(str, neither[:10])) + (", ..." if len(neither) > 10 else "")
+        parts.append(f"{len(neither)} (cells {ids}) pass with neither: their walls leave them "
+                     "too slow toward their exits (smaller cells or another shape)")
+    text = "; ".join(parts)
+    if mission.cells is None:
+        smallest = max(4 * mission.vehicle.clearance, 0.5)
+        text += ("; " if text else "") + (
+            f"auto cells are not refined below {smallest:.2g} m (4 x vehicle.clearance, at "
+            "least 0.5 m)")
+    return text
 
 
 def _unsolvable(cell: CellSpec, error: SolverError) -> CellInfeasible:
