@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import statistics
 import sys
@@ -66,7 +67,9 @@ def _infeasible_text(e: PlanInfeasible) -> str:
     stuck = sum(isinstance(c, NoProgress) for c in e.cells)
     what = ("infeasible" if not stuck else "without certified progress" if stuck == len(e.cells)
             else f"infeasible or without certified progress ({stuck} without progress)")
-    of = f" of the final {e.n_cells}-cell decomposition" if e.n_cells else ""
+    replanned = any(n.startswith("re-planned") for n in e.notes)
+    of = (f" of the final {e.n_cells}-cell decomposition" if e.n_cells and replanned
+          else f" of {e.n_cells}" if e.n_cells else "")
     lines = [f"{len(e.cells)} cell(s){of} {what}; the gain table was not written"]
     if e.summary:
         lines.append(e.summary)
@@ -77,7 +80,7 @@ def _infeasible_text(e: PlanInfeasible) -> str:
         ids = ", ".join(map(str, rest[:40])) + (", ..." if len(rest) > 40 else "")
         lines.append(f"... and {len(rest)} more cells ({ids}), of the same kinds")
     lines += [f"note: {n}" for n in e.notes]
-    if e.notes:
+    if replanned:
         lines.append("(cell ids are those of the final decomposition: lpmav plan --plot "
                      "draws it with these cells marked)")
     return "\n".join(lines)
@@ -524,9 +527,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
     table = gains.load(args.gains)
     world = (sim.deformed_world(table, mission.load(args.world)) if args.world
              else sim.nominal_world(table))
-    starts = sim.default_starts(world, table.params.clearance, args.starts, args.seed)
+    clearance = table.params.clearance
+    starts = sim.default_starts(world, clearance, args.starts, args.seed)
+    banded = set(sim.in_band(world, clearance, starts))
     options = sim.SimOptions(period_s=1.0 / args.rate, t_max_s=args.t_max, noise_m=args.noise,
                              seed=args.seed)
+    what = "reached the goal" if world.goal is not None else "completed a lap"
+    if not args.quiet:
+        why = ""
+        if args.starts is not None and len(starts) > 1.5 * args.starts:
+            why = (f" (--starts {args.starts} asked for fewer, but every one of the "
+                   f"{len(table.cells)} cells gets at least one)")
+        print(f"simulating {len(starts)} starts in world {world.name}{why}, up to "
+              f"{args.t_max:g} s each", file=sys.stderr, flush=True)
     progress = _Progress(f"simulating {len(starts)} starts")
     started = time.perf_counter()
     try:
@@ -536,12 +549,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - started
     ok = [r for r in runs if r.success]
     times = [r.time_to_goal_s for r in ok if r.time_to_goal_s is not None]
-    what = "reached the goal" if world.goal is not None else "completed a lap"
+    outside = [r for i, r in enumerate(runs) if i not in banded]
+    closest = min((r.min_clearance_m for r in outside), default=math.inf)
     print(f"{table.mission} in world {world.name}: {len(runs)} starts, {len(ok)} {what}"
           + (f", median time {statistics.median(times):.1f} s" if times else "")
-          + f", min wall clearance {min(r.min_clearance_m for r in runs):.3f} m "
-          f"(clearance {table.params.clearance:g} m); {sum(len(r.t) for r in runs) * options.period_s:.0f}"
-          f" vehicle-s in {elapsed:.1f} s")
+          + (f", min wall clearance {closest:.3f} m" if outside else "")
+          + f" (clearance {clearance:g} m); "
+          f"{sum(len(r.t) for r in runs) * options.period_s:.0f} vehicle-s in {elapsed:.1f} s")
+    if banded:
+        cells = sorted({c for i in banded if (c := runs[i].cells[0]) is not None})
+        ids = ", ".join(map(str, cells[:10])) + (", ..." if len(cells) > 10 else "")
+        lie = f"cell {ids} lies" if len(cells) == 1 else f"cells {ids} lie"
+        print(f"  {len(banded)} start(s) began inside the clearance band ({lie} "
+              f"entirely within {clearance:g} m of a wall): judged by lp.md's band rule, from "
+              f"when they first clear it; they began "
+              f"{min(r.min_clearance_m for i, r in enumerate(runs) if i in banded):.3f} m from "
+              "a wall at the least")
     for r in runs:
         if not r.success and not args.quiet:
             print(f"  start [{r.start[0]:.2f}, {r.start[1]:.2f}]: {r.outcome}")

@@ -52,10 +52,11 @@ class CellInfeasible(LpmavError):
 
 class NoProgress(CellInfeasible):
     """A non-goal cell's LP is feasible but no exit makes certified progress (lp.md's progress
-    floor); ``reason`` says which exit and the remedy."""
+    floor); ``reason`` says which exit and the remedy, and reads on from "cell N" ("on the
+    patrol loop cannot make progress to cell 8: ...")."""
 
     def __init__(self, cell: int, reason: str) -> None:
-        LpmavError.__init__(self, f"cell {cell}: {reason}")
+        LpmavError.__init__(self, f"cell {cell} {reason}")
         self.cell, self.reason = cell, reason
 
 

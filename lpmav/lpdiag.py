@@ -290,12 +290,22 @@ def _ceil3(x: float) -> str:
 
 
 def progress_limits(cell: CellSpec, params: LpParams) -> dict[str, float | None]:
-    """The largest ``c_v[0]`` and the smallest ``u_max`` with which the cell's stage A passes
-    lp.md's progress floor (for the share of progress mode; a goal cell: is feasible), one LP
-    each; None where none does."""
+    """What it takes for the cell to pass lp.md's progress floor: ``best`` its stage-A S_l*; where
+    that already passes (with the share of progress mode), in weighted mode ``w_l`` the weight
+    that does; else ``c_v0`` the largest c_v[0] and ``u_max`` the smallest u_max with which
+    stage A passes (a goal cell: is feasible), one LP each. None where none does."""
     cell = centred(cell)
     share = params.progress_share if params.objective == "progress" else 1.0
     # a goal cell has no floor (its S_l is 0): it only has to be feasible
     ratio = PROGRESS_FLOOR / share if cell.exit_face is not None else 0.0
-    return {"c_v0": _largest_with_progress(cell, params, -ratio * params.u_max),
-            "u_max": _smallest_limit(cell, params, ratio)}
+    out: dict[str, float | None] = {"best": None, "w_l": None}
+    if cell.exit_face is not None:
+        best = out["best"] = best_progress(cell, params)
+        if best is not None and best <= -ratio * params.u_max:
+            # the objective, not the rates, holds it back: weighted needs a larger w_l
+            if params.objective == "weighted":
+                out["w_l"] = _weight_for_progress(cell, params, -ratio * params.u_max)
+            return out
+    out["c_v0"] = _largest_with_progress(cell, params, -ratio * params.u_max)
+    out["u_max"] = _smallest_limit(cell, params, ratio)
+    return out

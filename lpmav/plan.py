@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -297,32 +296,41 @@ def _summary(mission: Mission, params: LpParams, dec: Decomposition, specs: list
     """One remedy for every failing cell at once, where the failures are all about progress:
     the c_v[0] and the max_speed (max_accel) with which every one of them passes lp.md's
     progress floor (two LPs a cell); and why auto cells were not refined further."""
-    from .lpdiag import progress_limits
+    from .lpdiag import _ceil3, _floor3, progress_limits
     if not all(isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
         return ""
     c_v0: list[float] = []
     u_max: list[float] = []
+    w_l: list[float] = []
     neither: list[int] = []
     for f in failures:
         e = exits[f.cell]
         spec = replace(specs[f.cell], exit_face=e.face) if isinstance(e, FaceExit) else specs[f.cell]
         limits = progress_limits(spec, params)
-        if limits["c_v0"] is not None and limits["c_v0"] > 0:
-            c_v0.append(limits["c_v0"])
-        if limits["u_max"] is not None:
-            u_max.append(limits["u_max"])
-        if (limits["c_v0"] is None or limits["c_v0"] <= 0) and limits["u_max"] is None:
+        if limits.get("w_l") is not None:
+            w_l.append(limits["w_l"])  # type: ignore[arg-type]
+            continue
+        if limits.get("c_v0") is not None and limits["c_v0"] > 0:  # type: ignore[operator]
+            c_v0.append(limits["c_v0"])  # type: ignore[arg-type]
+        if limits.get("u_max") is not None:
+            u_max.append(limits["u_max"])  # type: ignore[arg-type]
+        if (limits.get("c_v0") is None or limits["c_v0"] <= 0) and limits.get("u_max") is None:  # type: ignore[operator]
             neither.append(f.cell)
     limit = "max_speed" if params.order == 1 else "max_accel"
     n = len(failures)
     parts = []
-    if c_v0:
+    if w_l:
+        who = "all" if len(w_l) == n else f"{len(w_l)} of the"
+        parts.append(f"{who} {n} failing cells pass with controller.w_l >= "
+                     f"{_ceil3(max(w_l))} (it is {params.w_l:g}), or with "
+                     "objective: progress")
+    if c_v0 and min(c_v0) < params.c_v[0]:
         who = "all" if len(c_v0) == n else f"{len(c_v0)} of the"
         parts.append(f"{who} {n} failing cells pass with c_v[0] <= "
-                     f"{math.floor(min(c_v0) * 1000) / 1000:g} (it is {params.c_v[0]:g})")
-    if u_max:
+                     f"{_floor3(min(c_v0))} (it is {params.c_v[0]:g})")
+    if u_max and max(u_max) > params.u_max:
         who = "all" if len(u_max) == n else f"{len(u_max)} of the"
-        parts.append(f"{who} {n} pass with {limit} >= {math.ceil(max(u_max) * 1000) / 1000:g} "
+        parts.append(f"{who} {n} pass with {limit} >= {_ceil3(max(u_max))} "
                      f"(it is {params.u_max:g})")
     if neither:
         ids = ", ".join(map(str, neither[:10])) + (", ..." if len(neither) > 10 else "")

@@ -97,15 +97,24 @@ def deformed_world(table: GainTable, world: Mission) -> World:
     return World(landmarks, cells, goal, name=world.name)
 
 
+#: Starts keep this much more than the clearance from every wall (m).
+START_MARGIN_M = 0.02
+
+
 def default_starts(world: World, clearance: float, count: int | None = None,
                    seed: int = 0) -> list[Point]:
-    """Start points in every cell, clear of the clearance band.
+    """Start points in every cell, clear of the clearance band where the cell allows it.
 
     Without ``count``: each cell's centroid and the points halfway from it to each vertex.
     With ``count``: about that many in all, spread by area, at least one per cell (seeded).
+    Candidates within ``clearance + START_MARGIN_M`` of a wall are dropped; a cell left without
+    one gets a point of its part clear of the band, and only a cell entirely inside the band
+    gets a start in it (its point farthest from the walls): ``in_band`` finds those.
     """
     free = free_space(world)
     walls = free.boundary
+    keep = clearance + START_MARGIN_M
+    safe: shapely.Geometry | None = None
     rng = random.Random(seed)
     areas = [signed_area(c) for c in world.cells]
     total = sum(areas)
@@ -117,10 +126,41 @@ def default_starts(world: World, clearance: float, count: int | None = None,
         else:
             n = max(1, round(count * area / total))
             candidates = [c] + [_sample(cell, rng) for _ in range(n - 1)]
-        ok = [p for p in candidates
-              if walls.distance(shapely.Point(p)) >= clearance + 0.02]
-        starts.extend(ok or [c])
+        ok = [p for p in candidates if walls.distance(shapely.Point(p)) >= keep]
+        if not ok:
+            if safe is None:
+                safe = shapely.buffer(free, -keep)
+            ok = [_clear_point(cell, safe, walls)]
+        starts.extend(ok)
     return starts
+
+
+def _clear_point(cell: Polygon, safe: shapely.Geometry, walls: shapely.Geometry) -> Point:
+    """A point of the cell clear of the band (``safe``: the free space eroded by it), or the
+    cell's point farthest from the walls when all of it is in the band."""
+    poly = shapely.Polygon(cell)
+    region = shapely.intersection(poly, safe)
+    if not region.is_empty and region.area > 0:
+        p = region.representative_point()
+        return (float(p.x), float(p.y))
+    # all of the cell is in the band: the farthest point from the walls among a grid of its
+    # points (the band's rule judges such a start from when it first clears the band)
+    xs, ys = zip(*cell)
+    grid = [(x0 + (x1 - x0) * i / 8, y0 + (y1 - y0) * j / 8)
+            for x0, x1, y0, y1 in [(min(xs), max(xs), min(ys), max(ys))]
+            for i in range(1, 8) for j in range(1, 8)]
+    inside = [q for q in grid if poly.contains(shapely.Point(q))] or [centroid(cell)]
+    return max(inside, key=lambda q: walls.distance(shapely.Point(q)))
+
+
+def in_band(world: World, clearance: float, starts: Sequence[Point]) -> list[int]:
+    """Indices of the starts inside the clearance band (lp.md: closer than ``clearance`` to a
+    wall, tolerance 1e-6 m). The judge holds them to the band only once they have cleared it."""
+    if clearance <= 0 or not starts:
+        return []
+    walls = free_space(world).boundary
+    d = shapely.distance(walls, shapely.points(np.asarray(starts, dtype=float)))
+    return [int(i) for i in np.flatnonzero(d < clearance - WALL_TOL_M)]
 
 
 def _sample(cell: Polygon, rng: random.Random) -> Point:

@@ -89,7 +89,9 @@ def lp_cases(draw: st.DrawFn, order: int, *, goal: bool | None = None,
     params = LpParams(order=order, c_b=c_b, c_v=c_v, c_dyn=draw(st.floats(0.2, 2.0)),
                       w_b=draw(st.floats(0.1, 5.0)), w_l=draw(st.floats(0.1, 5.0)),
                       u_max=draw(st.floats(0.5, 3.0)),
-                      v_max=draw(st.floats(0.3, 1.2)) if order == 2 else None, clearance=cl)
+                      v_max=draw(st.floats(0.3, 1.2)) if order == 2 else None, clearance=cl,
+                      objective=draw(st.sampled_from(["weighted", "progress"])),
+                      progress_share=draw(st.sampled_from([0.5, 0.5, 0.2, 1.0])))
     return cell, params
 
 
@@ -115,8 +117,15 @@ def test_dual_optimum_equals_vertex_enumeration(order, data, spec_lp):
         f"lpmav {'infeasible' if sol is None else 'feasible'}, vertex LP {ref.status}"
     if sol is None:
         return
+    event(params.objective)
     assert sol.lp_objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-8)
     assert sol.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-8)
+    if params.objective == "progress":  # lp.md: the optimum is the pair (S_l*, stage B's sum)
+        assert sol.progress_best == pytest.approx(ref.progress_best, rel=1e-7, abs=1e-8)
+        # the last stages keep stage A's bound
+        assert sol.S_l <= params.progress_share * sol.progress_best + 1e-7
+    else:
+        assert sol.progress_best is None
 
 
 # --- (b) certificate ------------------------------------------------------------------------
@@ -131,8 +140,9 @@ def test_gains_meet_every_constraint_at_every_vertex(order, data, certificate):
     if sol is None:
         return
     certificate(cell, params, sol.K1, sol.K2, sol.S_b, sol.S_l)
-    assert sol.objective == pytest.approx(params.w_b * sum(sol.S_b) + params.w_l * sol.S_l,
-                                          rel=1e-12, abs=1e-12)
+    expected = (sum(sol.S_b) if params.objective == "progress"
+                else params.w_b * sum(sol.S_b) + params.w_l * sol.S_l)
+    assert sol.objective == pytest.approx(expected, rel=1e-12, abs=1e-12)
     assert len(sol.K1) == 2 and all(len(r) == 2 * len(cell.landmarks) for r in sol.K1)
     assert (len(sol.K2), len(sol.K2[0]) if sol.K2 else 0) == ((2, 2) if order == 2 else (0, 0))
 

@@ -96,6 +96,27 @@ CASES: list[tuple[str, str, Mutation, str, str]] = [
      "controller.c_b", "order 2: expected [c0, c1] or a number c meaning [c, c], got a list of 1"),
     ("zero weight", "square", _set("controller", {"w_l": 0}), "controller.w_l",
      "expected a number > 0, got 0"),
+    # mission.md: which keys go with which objective
+    ("w_l with objective progress", "square",
+     _set("controller", {"objective": "progress", "w_l": 5.0}), "controller.w_l",
+     "used only with objective: weighted"),
+    ("w_b with objective progress", "square",
+     _set("controller", {"objective": "progress", "w_b": 2.0}), "controller.w_b",
+     "used only with objective: weighted"),
+    ("progress_share with weighted", "square",
+     _set("controller", {"objective": "weighted", "progress_share": 0.5}),
+     "controller.progress_share", "used only with objective: progress"),
+    ("progress_share beside w_l", "square", _set("controller", {"w_l": 5.0, "progress_share": 0.5}),
+     "controller.progress_share", "used only with objective: progress (this mission's "
+     "objective is weighted, since it sets w_b or w_l)"),
+    ("unknown objective", "square", _set("controller", {"objective": "fastest"}),
+     "controller.objective", "expected progress or weighted, got a string 'fastest'"),
+    ("share of 0", "square", _set("controller", {"progress_share": 0}),
+     "controller.progress_share", "expected a share in (0, 1], got 0"),
+    ("share above 1", "square", _set("controller", {"progress_share": 1.5}),
+     "controller.progress_share", "expected a share in (0, 1], got 1.5"),
+    ("share not a number", "square", _set("controller", {"progress_share": "half"}),
+     "controller.progress_share", "expected a number, got a string 'half'"),
     ("goal of wrong length", "square", _set("objective.goal", [1, 2, 3]), "objective.goal",
      "expected a point [east, north], got a list of 3"),
     ("goal not a list", "square", _set("objective.goal", "centre"), "objective.goal",
@@ -319,3 +340,23 @@ def test_infeasible_plan_keeps_an_existing_table(tmp_path, capsys, missions):
     assert cli.main(["plan", str(path), "-o", str(out)]) == 3
     assert "safety (CBF)" in capsys.readouterr().err
     assert out.read_text(encoding="utf-8") == "previous"
+
+
+@pytest.mark.parametrize("controller, objective, share, weights", [
+    (None, "progress", 0.5, (1.0, 1.0)),
+    ({}, "progress", 0.5, (1.0, 1.0)),
+    ({"c_v": 0.2}, "progress", 0.5, (1.0, 1.0)),
+    ({"progress_share": 0.8}, "progress", 0.8, (1.0, 1.0)),
+    ({"w_l": 5.0}, "weighted", 0.5, (1.0, 5.0)),
+    ({"w_b": 2.0}, "weighted", 0.5, (2.0, 1.0)),
+    ({"objective": "weighted"}, "weighted", 0.5, (1.0, 1.0)),
+    ({"objective": "progress", "progress_share": 1}, "progress", 1.0, (1.0, 1.0)),
+])
+def test_default_objective_rule(controller, objective, share, weights, missions):
+    """mission.md: weighted where w_b or w_l is given (missions written for the paper's LP keep
+    working), else progress; progress_share 0.5 by default."""
+    data = missions.get("square")
+    if controller is not None:
+        data["controller"] = controller
+    c = mission_mod.parse(data, source="m.yaml").controller
+    assert (c.objective, c.progress_share, (c.w_b, c.w_l)) == (objective, share, weights)
