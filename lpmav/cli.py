@@ -402,9 +402,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     m = mission.load(args.mission)
-    if args.export_cells is not None:
-        from .geometry import decompose
-        _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
     progress = _Progress(f"planning {m.name}")
 
     def stage(name: str) -> None:
@@ -420,9 +417,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
             plan_figure(e.layout, args.plot, marked=failing,  # type: ignore[arg-type]
                         title=f"{m.name}: {len(failing)} of {e.n_cells} cells fail (red)")
             e.notes += (f"the map with the failing cells marked: {args.plot}",)
+        if args.export_cells is not None:  # the cells of the mission as written
+            from .geometry import decompose
+            _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
         raise
     finally:
         progress.close()
+    if args.export_cells is not None:  # the cells the table has (after any refinement)
+        _write_yaml(args.export_cells, plan.export_cells(m, result.decomposition))
     out = args.output or default_output(args.mission)
     gains.save(result.table, out)
     for note in result.notes:
@@ -684,7 +686,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import subprocess
 
     from . import gains, mission, plan
-    from .geometry import decompose
 
     shipped = Path(__file__).resolve().parent.parent / "missions"
     path = args.mission or shipped / "building.yaml"
@@ -696,7 +697,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     table_path = out / f"{m.name}.gains.json"
     gains.save(result.table, table_path)
     world = out / f"{m.name}.world.yaml"
-    _write_yaml(world, plan.export_cells(m, decompose(m)))
+    _write_yaml(world, plan.export_cells(m, result.decomposition))  # the table's cells
     from .plot import plan_figure
     plan_figure(result.table, out / f"{m.name}.cells.png")
     print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")
