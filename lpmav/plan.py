@@ -12,10 +12,9 @@ from .errors import CellInfeasible, NoProgress, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width
-from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
-                 solve_cells)
-from .parallel import Pool
+from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
 from .mission import Goal, Mission
+from .parallel import Pool
 from .route import Routing, route
 
 log = logging.getLogger(__name__)
@@ -370,8 +369,7 @@ def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
 
 def _table(mission: Mission, dec: Decomposition, routing: Routing,
            solutions: list[CellSolution]) -> GainTable:
-    v, c = mission.vehicle, mission.controller
-    params = lp_params(mission)
+    v = mission.vehicle
     cells = []
     for i, sol in enumerate(solutions):
         m = sol.margins

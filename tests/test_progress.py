@@ -99,7 +99,7 @@ def test_a_failed_refinement_names_final_cells_keeps_its_notes_and_draws_them(tm
     assert _plan(path, tmp_path / "t.json", "--plot", str(png)) == 3
     err = capsys.readouterr().err
     n = int(re.search(r"of the final (\d+)-cell decomposition", err).group(1))  # type: ignore[union-attr]
-    ids = [int(i) for i in re.findall(r"^  cell (\d+)[: ]", err, re.M)]
+    ids = [int(i) for i in re.findall(r"^  cell (\d+)[: ]", err, re.MULTILINE)]
     assert ids and max(ids) < n
     assert err.count("note: re-planned with cells <= ") >= 2
     assert re.search(r"failing cells pass with c_v\[0\] <= 0\.\d+ \(it is 2\)", err)
@@ -116,7 +116,7 @@ def test_refinement_notes_are_printed_on_success(tmp_path, capsys):
     assert _plan(path, tmp_path / "t.json") == 0
     captured = capsys.readouterr()
     notes = re.findall(r"^note: re-planned with cells <= [\d.]+ m: \d+ of (\d+) cells",
-                       captured.err, re.M)
+                       captured.err, re.MULTILINE)
     assert notes and notes[0] == "16"
     assert re.search(r"; \d passes, the earlier ones", captured.out)
 

@@ -47,10 +47,20 @@ from bench_common import machine
 from lpmav import gains, mission, plan
 
 
-def floor(directory: Path, cells: int, *, auto: bool, order: int) -> Path:
-    """Write a warehouse floor of about ``cells`` explicit cells (or its auto twin)."""
+def floor(directory: Path, cells: int, *, auto: bool, order: int,
+          objective: str = "progress") -> Path:
+    """Write a warehouse floor of about ``cells`` explicit cells (or its auto twin).
+
+    ``objective`` "progress": no controller block (the default objective of lp.md);
+    "weighted": ``w_l: 5`` (the paper's objective, as the floors were planned before).
+    """
     data = gen_warehouse.warehouse(gen_warehouse.pillars_for(cells), auto=auto, order=order)
-    path = directory / f"wh{cells}{'a' if auto else ''}{'' if order == 1 else 'o2'}.yaml"
+    if objective == "progress":
+        data.pop("controller", None)
+    else:
+        data["controller"] = {"w_l": 5.0}
+    tag = "" if objective == "progress" else "w"
+    path = directory / f"wh{cells}{'a' if auto else ''}{'' if order == 1 else 'o2'}{tag}.yaml"
     path.write_text(yaml.safe_dump(data, default_flow_style=None, width=120), encoding="utf-8")
     return path
 
@@ -177,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--auto", action="store_true", help="cells: auto floors")
     p.add_argument("--order", type=int, default=1, choices=(1, 2))
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--objective", choices=("progress", "weighted", "both"), default="progress",
+                   help="the floors' LP objective (default progress, lp.md's default); both: "
+                   "each floor in both, runs interleaved, and the extra stage's cost")
     p.add_argument("--jobs", type=int, default=1, help="processes for the LPs (in-process runs)")
     p.add_argument("--cvxpy", type=int, default=0, metavar="N",
                    help="also time cvxpy on up to N cells of each floor")
@@ -193,33 +206,71 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(d)
         # untimed: the first plan in a process pays for lazy imports and HiGHS's start-up
         in_process(floor(tmp, 16, auto=args.auto, order=args.order), tmp / "warm.json", 1)
+        objectives = ("weighted", "progress") if args.objective == "both" else (args.objective,)
         for n in args.sizes:
-            path = floor(tmp, n, auto=args.auto, order=args.order)
+            paths = {o: floor(tmp, n, auto=args.auto, order=args.order, objective=o)
+                     for o in objectives}
             out = tmp / "out.gains.json"
-            runs = [in_process(path, out, args.jobs) for _ in range(args.repeat)]
-            cli = ([(0.0, 0.0)] if args.no_cli
-                   else [cli_run(path, out, args.jobs) for _ in range(args.repeat)])
-            row: dict[str, Any] = {
-                "floor": path.stem, "runs": runs, "cli": cli,
-                "median": {k: statistics.median(r[k] for r in runs) for k in runs[0]},
-                "cli_wall": statistics.median(w for w, _ in cli),
-                "cli_rss": max(m for _, m in cli)}
-            if args.cvxpy:
-                row["cvxpy"] = cvxpy_run(path, args.cvxpy)
-            rows.append(row)
-            print(f"{path.stem}: {row['median']['cells']:.0f} cells, lpmav plan "
-                  f"{row['cli_wall']:.2f} s, in-process {row['median']['total']:.2f} s, HiGHS "
-                  f"{row['median']['highs']:.2f} s", file=sys.stderr, flush=True)
+            runs_of: dict[str, list[dict[str, float]]] = {o: [] for o in objectives}
+            cli_of: dict[str, list[tuple[float, float]]] = {o: [] for o in objectives}
+            for _ in range(args.repeat):  # interleaved: the load hits both alike
+                for o in objectives:
+                    runs_of[o].append(in_process(paths[o], out, args.jobs))
+            for _ in range(args.repeat):
+                for o in objectives:
+                    cli_of[o].append((0.0, 0.0) if args.no_cli
+                                     else cli_run(paths[o], out, args.jobs))
+            for o in objectives:
+                rows.append(_row(paths[o], runs_of[o], cli_of[o], args))
     info = machine()
     info["load before"] = load_before
+    info["load after"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
     info["jobs"] = str(args.jobs)
     info["repeat"] = str(args.repeat)
+    info["objective"] = args.objective
     if args.jobs > 1 and not args.no_cli and not cli_has_jobs():
         info["fresh-process runs"] = "plan.plan(jobs=N) via python -c (lpmav plan has no --jobs)"
-    print(report(rows, info))
+    text = report(rows, info)
+    if args.objective == "both":
+        text += "\n\n" + stage_cost(rows)
+    print(text)
     if args.json:
         args.json.write_text(json.dumps({"machine": info, "rows": rows}, indent=1) + "\n")
     return 0
+
+
+def stage_cost(rows: list[dict[str, Any]]) -> str:
+    """What progress mode's extra stage costs: LP stage and HiGHS, progress over weighted."""
+    head = ("| floor | cells | LP stage weighted | LP stage progress | ratio | HiGHS weighted | "
+            "HiGHS progress | ratio | in-process total weighted | progress | ratio |")
+    lines = ["progress (stages A, B, L1) against weighted (stage 1, L1), same floor, runs "
+             "interleaved; seconds, medians", "", head, "|" + "---|" * (head.count("|") - 1)]
+    by = {r["floor"]: r for r in rows}
+    for r in rows:
+        if not r["floor"].endswith("w") or r["floor"][:-1] not in by:
+            continue
+        w, p = r["median"], by[r["floor"][:-1]]["median"]
+        lines.append(f"| {r['floor'][:-1]} | {p['cells']:.0f} | {w['lp']:.3f} | {p['lp']:.3f} | "
+                     f"{p['lp'] / w['lp']:.2f} | {w['highs']:.3f} | {p['highs']:.3f} | "
+                     f"{p['highs'] / w['highs']:.2f} | {w['total']:.3f} | {p['total']:.3f} | "
+                     f"{p['total'] / w['total']:.2f} |")
+    return "\n".join(lines)
+
+
+def _row(path: Path, runs: list[dict[str, float]], cli: list[tuple[float, float]],
+         args: argparse.Namespace) -> dict[str, Any]:
+    """One floor's medians (and cvxpy, when asked)."""
+    row: dict[str, Any] = {
+        "floor": path.stem, "runs": runs, "cli": cli,
+        "median": {k: statistics.median(r[k] for r in runs) for k in runs[0]},
+        "cli_wall": statistics.median(w for w, _ in cli),
+        "cli_rss": max(m for _, m in cli)}
+    if args.cvxpy:
+        row["cvxpy"] = cvxpy_run(path, args.cvxpy)
+    print(f"{path.stem}: {row['median']['cells']:.0f} cells, lpmav plan "
+          f"{row['cli_wall']:.2f} s, in-process {row['median']['total']:.2f} s, HiGHS "
+          f"{row['median']['highs']:.2f} s", file=sys.stderr, flush=True)
+    return row
 
 
 if __name__ == "__main__":
