@@ -95,13 +95,19 @@ def check_cells(cells: Sequence[Polygon], free: ShPolygon, source: str, tol: Tol
     holes costs as much as the holes (quadratic on a building floor). Only when the union is out
     are the cells asked one by one, to name the first.
     """
-    polys = []
+    # every ring built and tested at once (shapely's vectorised calls); a cell that fails is
+    # checked again alone, in order, for its error
+    sizes = np.fromiter((len(c) for c in cells), dtype=np.int64, count=len(cells))
+    coords = np.array([p for c in cells for p in c], dtype=float)
+    rings = shapely.linearrings(coords, indices=np.repeat(np.arange(len(cells)), sizes))
+    simple = shapely.is_simple(rings)
     for i, cell in enumerate(cells):
-        at = f"map.cells[{i}]"
-        check_polygon(cell, at, source, tol)
+        if not simple[i] or abs(signed_area(cell)) <= tol.area:
+            check_polygon(cell, f"map.cells[{i}]", source, tol)
         if (k := reflex_vertex(cell)) is not None:
-            raise MissionError(source, at, f"cell is not convex (at vertex {k}, {list(cell[k])})")
-        polys.append(ShPolygon(cell))
+            raise MissionError(source, f"map.cells[{i}]",
+                               f"cell is not convex (at vertex {k}, {list(cell[k])})")
+    polys = shapely.polygons(rings)
     union = shapely.union_all(polys)
     if union.difference(free).area > tol.area:
         for i, poly in enumerate(polys):
@@ -112,10 +118,13 @@ def check_cells(cells: Sequence[Polygon], free: ShPolygon, source: str, tol: Tol
                                    f"{_near(outside)})")
     tree = shapely.STRtree(polys)
     left, right = tree.query(polys, predicate="intersects")
-    for i, j in zip(left.tolist(), right.tolist()):
-        if i < j and (overlap := polys[i].intersection(polys[j]).area) > tol.area:
-            raise MissionError(source, f"map.cells[{j}]", f"overlaps map.cells[{i}] "
-                               f"({overlap:.3g} m^2 near {_near(polys[i].intersection(polys[j]))})")
+    pair = left < right
+    left, right = left[pair], right[pair]
+    overlaps = shapely.area(shapely.intersection(polys[left], polys[right]))
+    for i, j in zip(left[overlaps > tol.area].tolist(), right[overlaps > tol.area].tolist()):
+        overlap = polys[i].intersection(polys[j]).area
+        raise MissionError(source, f"map.cells[{j}]", f"overlaps map.cells[{i}] "
+                           f"({overlap:.3g} m^2 near {_near(polys[i].intersection(polys[j]))})")
     missing = free.difference(union)
     if missing.area > tol.area:
         raise MissionError(source, "map.cells", f"cells do not cover the free space: "

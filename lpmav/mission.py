@@ -257,7 +257,36 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode,
     return dict(loader.construct_mapping(node, deep=deep))
 
 
+_FLOAT_TAG, _INT_TAG = "tag:yaml.org,2002:float", "tag:yaml.org,2002:int"
+#: Plain decimals whose meaning is the same in PyYAML and in Python's float()/int(): no "_",
+#: no sexagesimal, no base prefix, no leading zero of an octal.
+_PLAIN_FLOAT = re.compile(r"[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)(?:[eE][-+]?[0-9]+)?\Z")
+_PLAIN_INT = re.compile(r"[-+]?(?:0|[1-9][0-9]*)\Z")
+
+
+def _construct_sequence(loader: yaml.SafeLoader, node: yaml.SequenceNode) -> Any:
+    """A sequence of plain numbers (a point) built directly, ten times faster than PyYAML's
+    constructor machinery on a large floor's hundred thousand points; anything else as usual."""
+    values = node.value
+    if 0 < len(values) <= 4:
+        out: list[float | int] = []
+        for v in values:
+            if type(v) is not yaml.ScalarNode or v.style:  # plain: None, or "" from libyaml
+                break
+            if v.tag == _FLOAT_TAG and _PLAIN_FLOAT.match(v.value):
+                out.append(float(v.value))
+            elif v.tag == _INT_TAG and _PLAIN_INT.match(v.value):
+                out.append(int(v.value))
+            else:
+                break
+        else:
+            return out
+    return loader.construct_yaml_seq(node)
+
+
 _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG,
+                              _construct_sequence)
 _StrictLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
@@ -339,6 +368,17 @@ def _number(value: object, at: str, source: str, *, positive: bool = False,
 
 
 def _point(value: object, at: str, source: str) -> Point:
+    if type(value) is list and len(value) == 2:  # the common case, without building key paths
+        east, north = value
+        if (type(east) is float or type(east) is int) and (type(north) is float
+                                                         or type(north) is int):
+            try:
+                e, n = float(east), float(north)
+            except OverflowError:
+                pass  # an integer too large: the checks below say so
+            else:
+                if abs(e) <= MAX_COORD_M and abs(n) <= MAX_COORD_M:  # False for nan, inf
+                    return (e, n)
     seq = _sequence(value, at, source)
     if len(seq) != 2:
         raise MissionError(source, at, f"expected a point [east, north], got a list of {len(seq)}")
@@ -349,11 +389,23 @@ def _point(value: object, at: str, source: str) -> Point:
     return (east, north)
 
 
+def _plain_point(v: object) -> bool:
+    """Whether ``_point`` takes its fast path (then no key path is needed)."""
+    if type(v) is not list or len(v) != 2:
+        return False
+    e, n = v
+    return ((type(e) is float and abs(e) <= MAX_COORD_M) or (type(e) is int and -MAX_COORD_M
+                                                             <= e <= MAX_COORD_M)) and (
+        (type(n) is float and abs(n) <= MAX_COORD_M) or (type(n) is int and -MAX_COORD_M
+                                                         <= n <= MAX_COORD_M))
+
+
 def _polygon(value: object, at: str, source: str) -> Polygon:
     seq = _sequence(value, at, source)
     if len(seq) > MAX_VERTICES:
         raise MissionError(source, at, f"{len(seq)} vertices; at most {MAX_VERTICES} allowed")
-    points = [_point(v, f"{at}[{i}]", source) for i, v in enumerate(seq)]
+    points = [_point(v, at, source) if _plain_point(v) else _point(v, f"{at}[{i}]", source)
+              for i, v in enumerate(seq)]
     if len(points) >= 2 and points[0] == points[-1]:
         points.pop()  # a closed ring as GIS tools write it: the repeated first point is implied
     if len(points) < 3:

@@ -256,8 +256,11 @@ def check_plan(data: Any, *, text: str | None = None) -> int:
             assert not out.exists()
         elif status == 3:
             first, *rest = err.splitlines()
-            assert first.startswith("error: ") and "infeasible" in first, err
-            assert rest and all(line.startswith("  cell ") for line in rest), err
+            assert first.startswith("error: ") and ("infeasible" in first
+                                                    or "without certified progress" in first), err
+            # then indented lines: a summary, each failing cell, the planner's notes
+            assert rest and all(line.startswith("  ") for line in rest), err
+            assert any(line.startswith("  cell ") for line in rest), err
             assert not out.exists()
         else:
             assert_valid_plan(mission.load(path), out)
