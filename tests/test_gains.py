@@ -59,12 +59,17 @@ def tables(draw: st.DrawFn) -> GainTable:
             objective=draw(finite), margins=margins,
             depth_m=draw(st.one_of(st.none(), finite)), corners=tuple(corners),
             lp_objective=draw(st.one_of(st.none(), finite)),
-            solve_s=draw(st.one_of(st.none(), finite))))
+            solve_s=draw(st.one_of(st.none(), finite)),
+            progress_best=draw(st.one_of(st.none(), finite))))
     rates = st.tuples(*[positive] * order)
-    params = Params(c_b=draw(rates), c_v=draw(rates), c_dyn=draw(positive), w_b=draw(positive),
-                    w_l=draw(positive), u_max=draw(positive),
+    progress = draw(st.booleans())  # gains.md: weights in weighted mode, a share in progress
+    params = Params(c_b=draw(rates), c_v=draw(rates), c_dyn=draw(positive),
+                    w_b=None if progress else draw(positive),
+                    w_l=None if progress else draw(positive), u_max=draw(positive),
                     v_max=draw(positive) if order == 2 else draw(st.one_of(st.none(), positive)),
-                    altitude=draw(positive), clearance=draw(st.floats(0, 10)))
+                    altitude=draw(positive), clearance=draw(st.floats(0, 10)),
+                    objective="progress" if progress else "weighted",
+                    progress_share=draw(st.floats(0.01, 1.0)) if progress else None)
     objective: Any = (GoalObjective(goal) if draw(st.booleans()) or n < 2
                       else PatrolObjective(tuple(range(n))))
     return GainTable(mission=draw(st.text(max_size=12)), frame="enu", order=order, params=params,
@@ -150,6 +155,20 @@ BAD: list[tuple[str, Any, str, str]] = [
      "required key is missing"),
     ("c_b of wrong length", lambda d: d["params"].update(c_b=[0.5]), "params.c_b",
      "expected a list of 2, got 1"),
+    ("unknown objective", lambda d: d["params"].update(objective="fastest"), "params.objective",
+     "expected 'progress' or 'weighted'"),
+    ("weighted with a share", lambda d: d["params"].update(objective="weighted", w_b=1.0,
+                                                           w_l=5.0, progress_share=0.5),
+     "params.progress_share", "expected null with objective 'weighted'"),
+    ("progress with a weight", lambda d: d["params"].update(objective="progress", w_l=5.0,
+                                                            progress_share=0.5),
+     "params.w_l", "expected null with objective 'progress'"),
+    ("progress without a share", lambda d: d["params"].update(objective="progress", w_b=None,
+                                                              w_l=None, progress_share=None),
+     "params.progress_share", "expected a finite number"),
+    ("share above 1", lambda d: d["params"].update(objective="progress", w_b=None, w_l=None,
+                                                   progress_share=1.5),
+     "params.progress_share", "expected a share in (0, 1]"),
     ("order 2 without v_max", lambda d: d["params"].update(v_max=None), "params.v_max",
      "order 2: expected the velocity bound > 0"),
     ("landmark not a point", lambda d: d["landmarks"].__setitem__(1, [1.0]), "landmarks[1]",
@@ -221,3 +240,13 @@ def test_load_rejects_nan_constants(planned, tmp_path):
 def test_load_missing_file(tmp_path):
     with pytest.raises(GainsError, match="^nope.json: No such file or directory$"):
         gains.load(tmp_path / "nope.json")
+
+
+def test_a_table_without_objective_reads_as_weighted(planned):
+    """Tables written before the progress objective have no params.objective: weighted."""
+    d = _table_dict(planned)
+    d["params"].pop("objective")
+    d["params"].pop("progress_share")
+    d["params"].update(w_b=1.0, w_l=5.0)
+    table = gains.from_dict(d)
+    assert table.params.objective == "weighted" and table.params.progress_share is None
