@@ -28,6 +28,8 @@ _INF = highspy.kHighsInf
 FEASIBILITY_TOL = 1e-9
 #: Iteration bounds of one run, far above what a cell's LP needs (see ``_highs``).
 SIMPLEX_ITERATIONS = 20_000
+#: HiGHS's simplex_strategy values: dual (its default) and primal.
+DUAL, PRIMAL = 1, 4
 IPM_ITERATIONS = 500
 
 
@@ -183,7 +185,11 @@ def solve_then_l1(lp: Lp, stage: L1Stage, weights: np.ndarray, tolerance: float,
         h.changeColsBounds(1, np.array([col], dtype=np.int32), np.array([-_INF]),
                            np.array([bound]))
         h.changeColsCost(len(progress.cost_cols), progress.cost_cols, progress.cost_values)
+        # the basis stays primal feasible (the bound only loosens) but not dual feasible (new
+        # costs): primal simplex takes half the iterations dual simplex does
+        h.setOptionValue("simplex_strategy", PRIMAL)
         second = _run(h, lp.n_col, point=False)
+        h.setOptionValue("simplex_strategy", DUAL)
         if second.status != "optimal":
             return first, second, second
     n = len(stage.columns)

@@ -105,18 +105,21 @@ def cli_run(path: Path, out: Path, jobs: int = 1) -> tuple[float, float]:
 
 def in_process(path: Path, out: Path, jobs: int) -> dict[str, float]:
     """One plan, stage by stage (seconds)."""
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     m = mission.load(path)
-    t1 = time.perf_counter()
+    c1, t1 = time.process_time(), time.perf_counter()
     result = plan.plan(m, jobs=jobs)
-    t2 = time.perf_counter()
+    c2, t2 = time.process_time(), time.perf_counter()
     gains.save(result.table, out)
-    t3 = time.perf_counter()
+    c3, t3 = time.process_time(), time.perf_counter()
     t = result.timings
     return {"cells": len(result.table.cells), "load": t1 - t0, "decompose": t.decompose_s,
             "route": t.route_s, "lp": t.lp_s, "lp_build": t.build_s, "lp_solve": t.solve_s,
             "lp_check": t.check_s, "lp_rest": t.lp_s - t.build_s - t.solve_s - t.check_s,
-            "highs": t.highs_s, "write": t3 - t2, "total": t3 - t0, "plan": t2 - t1}
+            "highs": t.highs_s, "write": t3 - t2, "total": t3 - t0, "plan": t2 - t1,
+            # this process's CPU seconds: on a machine shared with other work, less distorted
+            # by it than wall time (``--jobs``: the parent's only)
+            "cpu_plan": c2 - c1, "cpu_total": c3 - c0}
 
 
 def cvxpy_run(path: Path, limit: int) -> dict[str, float]:
@@ -242,7 +245,8 @@ def main(argv: list[str] | None = None) -> int:
 def stage_cost(rows: list[dict[str, Any]]) -> str:
     """What progress mode's extra stage costs: LP stage and HiGHS, progress over weighted."""
     head = ("| floor | cells | LP stage weighted | LP stage progress | ratio | HiGHS weighted | "
-            "HiGHS progress | ratio | in-process total weighted | progress | ratio |")
+            "HiGHS progress | ratio | in-process total weighted | progress | ratio | "
+            "plan CPU s weighted | progress | ratio |")
     lines = ["progress (stages A, B, L1) against weighted (stage 1, L1), same floor, runs "
              "interleaved; seconds, medians", "", head, "|" + "---|" * (head.count("|") - 1)]
     by = {r["floor"]: r for r in rows}
@@ -253,7 +257,8 @@ def stage_cost(rows: list[dict[str, Any]]) -> str:
         lines.append(f"| {r['floor'][:-1]} | {p['cells']:.0f} | {w['lp']:.3f} | {p['lp']:.3f} | "
                      f"{p['lp'] / w['lp']:.2f} | {w['highs']:.3f} | {p['highs']:.3f} | "
                      f"{p['highs'] / w['highs']:.2f} | {w['total']:.3f} | {p['total']:.3f} | "
-                     f"{p['total'] / w['total']:.2f} |")
+                     f"{p['total'] / w['total']:.2f} | {w['cpu_plan']:.3f} | {p['cpu_plan']:.3f} | "
+                     f"{p['cpu_plan'] / w['cpu_plan']:.2f} |")
     return "\n".join(lines)
 
 
