@@ -219,7 +219,7 @@ class ProgressStage:
 
 
 def _pass(h: highspy.Highs, lp: Lp) -> bool:
-    h.clearModel()
+    # passModel discards the previous model, its basis and its solution (no clearModel needed)
     status = h.passModel(lp.n_col, lp.n_row, len(lp.index), 2, 1, 0.0, lp.cost,
                          _clip(lp.col_lower), _clip(lp.col_upper), _clip(lp.row_lower),
                          _clip(lp.row_upper), lp.start[:-1], lp.index, lp.value,
