@@ -5,8 +5,10 @@
 
 Same LP as ``lpmav.lp`` (lp.md): the robust rows ``W.u + G.x + k <= S`` of each cell (from
 ``lpmav.lp.robust_constraints``), each dualised over the state polytope with its own multiplier
-vector, stage 1 ``min w_b sum(S_b) + w_l S_l``, then stage 2 keeping that optimum within the same
-tolerance and minimising the weighted ``sum |K1_ij|`` (a second cvxpy problem). The cells are the
+vector; the objective stages of the mission's objective (weighted: ``min w_b sum(S_b) + w_l S_l``;
+progress: ``min S_l``, then ``S_l <= s S_l*`` and ``min sum(S_b)``), then the L1 stage keeping the
+last optimum within the same tolerance and minimising the weighted ``sum |K1_ij|``, each stage a
+cvxpy problem of its own. The cells are the
 planner's, with the exits it chose. ``tools/bench_plan.py`` imports ``solve_all`` to time this
 on the same floors in the same run.
 """
@@ -39,8 +41,8 @@ from lpmav.lp import (
 
 @dataclass(frozen=True)
 class Result:
-    """One cell: stage-1 optimum, wall seconds for both stages (modelling and solving), and the
-    solver's own time as cvxpy reports it."""
+    """One cell: the last objective stage's optimum, wall seconds for all stages (modelling and
+    solving), and the solver's own time as cvxpy reports it."""
 
     objective: float
     wall_s: float
@@ -70,12 +72,26 @@ def solve_cell(cell: CellSpec, params: LpParams) -> Result:
         rhs = S[int(rc.slack[r])] if rc.slack[r] >= 0 else rc.bound[r]
         cons += [A_x.T @ lam == alpha, b_x @ lam + beta <= rhs]
     is_l = np.array([kd == "clf" for kd in rc.kind])
-    cost = np.full(rc.n_slack, params.w_b)
-    cost[rc.slack[is_l]] = params.w_l
+    l_col = int(rc.slack[is_l][0])
+    problems = []
+    if params.objective == "progress":
+        stage_a = cp.Problem(cp.Minimize(S[l_col]), cons)
+        stage_a.solve(solver=cp.HIGHS)
+        if stage_a.status != cp.OPTIMAL:
+            raise RuntimeError(f"cvxpy stage A: {stage_a.status}")
+        best = min(0.0, float(stage_a.value))
+        cons = cons + [S[l_col] <= params.progress_share * best
+                       + STAGE2_TOL * max(1.0, abs(best))]
+        cost = np.ones(rc.n_slack)
+        cost[l_col] = 0.0
+        problems.append(stage_a)
+    else:
+        cost = np.full(rc.n_slack, params.w_b)
+        cost[l_col] = params.w_l
     stage1 = cp.Problem(cp.Minimize(cost @ S), cons)
     stage1.solve(solver=cp.HIGHS)
     if stage1.status != cp.OPTIMAL:
-        raise RuntimeError(f"cvxpy stage 1: {stage1.status}")
+        raise RuntimeError(f"cvxpy stage 1 (B): {stage1.status}")
     opt = float(stage1.value)
     weights = l1_weights(cell).reshape(2, 2 * m)
     keep = cost @ S <= opt + STAGE2_TOL * max(1.0, abs(opt))
@@ -83,7 +99,7 @@ def solve_cell(cell: CellSpec, params: LpParams) -> Result:
     stage2.solve(solver=cp.HIGHS)
     if stage2.status != cp.OPTIMAL:
         raise RuntimeError(f"cvxpy stage 2: {stage2.status}")
-    solver_s = sum(p.solver_stats.solve_time or 0.0 for p in (stage1, stage2))
+    solver_s = sum(p.solver_stats.solve_time or 0.0 for p in (*problems, stage1, stage2))
     return Result(opt, time.perf_counter() - started, solver_s)
 
 
@@ -101,7 +117,7 @@ def solve_all(specs: Sequence[CellSpec], params: LpParams) -> list[Result]:
 
 
 def check(results: Sequence[Result], table: GainTable, ids: Sequence[int]) -> float:
-    """Largest difference between cvxpy's stage-1 optima and lpmav's (``lp_objective``)."""
+    """Largest difference between cvxpy's last objective optima and lpmav's (``lp_objective``)."""
     worst = 0.0
     for r, i in zip(results, ids):
         ref = table.cells[i].lp_objective
