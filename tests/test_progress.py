@@ -4,7 +4,9 @@ a plan without certified progress fails (exit 3) with remedies that work; the re
 refinement notes, the picture of a failed plan, and sim's starts and their band."""
 from __future__ import annotations
 
+import io
 import re
+import time
 from pathlib import Path
 
 import pytest
@@ -177,3 +179,32 @@ def test_progress_share_is_kept_and_tables_round_trip(tmp_path):
         if isinstance(c.exit, FaceExit):
             assert c.S_l == pytest.approx(c.progress_best, rel=1e-6, abs=1e-9)
     assert gains.from_dict(gains.to_dict(table)) == table
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_shows_a_stage_without_counts_on_a_terminal():
+    """plan's decomposition has no counts: on a terminal its line shows the seconds spent."""
+    stream = _Terminal()
+    progress = cli._Progress("planning x", stream, after_s=0.0)
+    progress.stage("decomposing x")
+    time.sleep(0.8)
+    progress.stage("solving x")
+    progress(5, 10)
+    progress.close()
+    text = stream.getvalue()
+    assert "decomposing x ... 0 s" in text or "decomposing x ... 1 s" in text
+    assert "solving x: 5/10 (50%)" in text and text.endswith("\r\x1b[2K")
+
+
+def test_progress_off_a_terminal_prints_plain_lines_on_long_runs():
+    stream = io.StringIO()
+    progress = cli._Progress("simulating 3 starts", stream, after_s=0.0, log_every_s=0.0)
+    for k in (1, 2, 3):
+        progress(k, 3)
+    progress.close()
+    assert stream.getvalue().splitlines() == [f"simulating 3 starts: {k}/3 ({100 * k // 3}%)"
+                                              for k in (1, 2, 3)]
