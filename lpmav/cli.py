@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import statistics
 import sys
@@ -57,16 +58,29 @@ def _error(text: str) -> None:
         print(f"  {line}", file=sys.stderr)
 
 
+#: Failing cells listed one by one in plan's error; the rest by id only.
+_SHOWN = 12
+
+
 def _infeasible_text(e: PlanInfeasible) -> str:
     from .errors import NoProgress
     stuck = sum(isinstance(c, NoProgress) for c in e.cells)
     what = ("infeasible" if not stuck else "without certified progress" if stuck == len(e.cells)
             else f"infeasible or without certified progress ({stuck} without progress)")
-    of = f" of the final {e.n_cells}-cell decomposition" if e.n_cells else ""
+    replanned = any(n.startswith("re-planned") for n in e.notes)
+    of = (f" of the final {e.n_cells}-cell decomposition" if e.n_cells and replanned
+          else f" of {e.n_cells}" if e.n_cells else "")
     lines = [f"{len(e.cells)} cell(s){of} {what}; the gain table was not written"]
-    lines += [str(c) for c in e.cells]
+    if e.summary:
+        lines.append(e.summary)
+    shown = e.cells if len(e.cells) <= _SHOWN + 2 else e.cells[:_SHOWN]
+    lines += [str(c) for c in shown]
+    if len(shown) < len(e.cells):
+        rest = [c.cell for c in e.cells[len(shown):]]
+        ids = ", ".join(map(str, rest[:40])) + (", ..." if len(rest) > 40 else "")
+        lines.append(f"... and {len(rest)} more cells ({ids}), of the same kinds")
     lines += [f"note: {n}" for n in e.notes]
-    if e.notes:
+    if replanned:
         lines.append("(cell ids are those of the final decomposition: lpmav plan --plot "
                      "draws it with these cells marked)")
     return "\n".join(lines)
@@ -493,9 +507,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     m = mission.load(args.mission)
-    if args.export_cells is not None:
-        from .geometry import decompose
-        _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
     progress = _Progress(f"planning {m.name}")
 
     def stage(name: str) -> None:
@@ -511,13 +522,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
             plan_figure(e.layout, args.plot, marked=failing,  # type: ignore[arg-type]
                         title=f"{m.name}: {len(failing)} of {e.n_cells} cells fail (red)")
             e.notes += (f"the map with the failing cells marked: {args.plot}",)
+        if args.export_cells is not None:  # the cells of the mission as written
+            from .geometry import decompose
+            _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
         raise
     finally:
         progress.close()
+    if args.export_cells is not None:  # the cells the table has (after any refinement)
+        _write_yaml(args.export_cells, plan.export_cells(m, result.decomposition))
     out = args.output or default_output(args.mission)
     gains.save(result.table, out)
-    if args.export_cells is not None:  # the cells of the table (refinement may have changed them)
-        _write_yaml(args.export_cells, plan.export_cells(m, result.decomposition))
     for note in result.notes:
         print(f"note: {note}", file=sys.stderr)
     for w in result.warnings:
@@ -620,9 +634,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
     table = gains.load(args.gains)
     world = (sim.deformed_world(table, mission.load(args.world)) if args.world
              else sim.nominal_world(table))
-    starts = sim.default_starts(world, table.params.clearance, args.starts, args.seed)
+    clearance = table.params.clearance
+    starts = sim.default_starts(world, clearance, args.starts, args.seed)
+    banded = set(sim.in_band(world, clearance, starts))
     options = sim.SimOptions(period_s=1.0 / args.rate, t_max_s=args.t_max, noise_m=args.noise,
                              seed=args.seed)
+    what = "reached the goal" if world.goal is not None else "completed a lap"
+    if not args.quiet:
+        why = ""
+        if args.starts is not None and len(starts) > 1.5 * args.starts:
+            why = (f" (--starts {args.starts} asked for fewer, but every one of the "
+                   f"{len(table.cells)} cells gets at least one)")
+        print(f"simulating {len(starts)} starts in world {world.name}{why}, up to "
+              f"{args.t_max:g} s each", file=sys.stderr, flush=True)
     progress = _Progress(f"simulating {len(starts)} starts")
     started = time.perf_counter()
     try:
@@ -632,12 +656,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - started
     ok = [r for r in runs if r.success]
     times = [r.time_to_goal_s for r in ok if r.time_to_goal_s is not None]
-    what = "reached the goal" if world.goal is not None else "completed a lap"
+    outside = [r for i, r in enumerate(runs) if i not in banded]
+    closest = min((r.min_clearance_m for r in outside), default=math.inf)
     print(f"{table.mission} in world {world.name}: {len(runs)} starts, {len(ok)} {what}"
           + (f", median time {statistics.median(times):.1f} s" if times else "")
-          + f", min wall clearance {min(r.min_clearance_m for r in runs):.3f} m "
-          f"(clearance {table.params.clearance:g} m); {sum(len(r.t) for r in runs) * options.period_s:.0f}"
-          f" vehicle-s in {elapsed:.1f} s")
+          + (f", min wall clearance {closest:.3f} m" if outside else "")
+          + f" (clearance {clearance:g} m); "
+          f"{sum(len(r.t) for r in runs) * options.period_s:.0f} vehicle-s in {elapsed:.1f} s")
+    if banded:
+        cells = sorted({c for i in banded if (c := runs[i].cells[0]) is not None})
+        ids = ", ".join(map(str, cells[:10])) + (", ..." if len(cells) > 10 else "")
+        lie = f"cell {ids} lies" if len(cells) == 1 else f"cells {ids} lie"
+        print(f"  {len(banded)} start(s) began inside the clearance band ({lie} "
+              f"entirely within {clearance:g} m of a wall): judged by lp.md's band rule, from "
+              f"when they first clear it; they began "
+              f"{min(r.min_clearance_m for i, r in enumerate(runs) if i in banded):.3f} m from "
+              "a wall at the least")
     for r in runs:
         if not r.success and not args.quiet:
             print(f"  start [{r.start[0]:.2f}, {r.start[1]:.2f}]: {r.outcome}")
@@ -768,7 +802,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     table_path = out / f"{m.name}.gains.json"
     gains.save(result.table, table_path)
     world = out / f"{m.name}.world.yaml"
-    _write_yaml(world, plan.export_cells(m, result.decomposition))  # the table's own cells
+    _write_yaml(world, plan.export_cells(m, result.decomposition))  # the table's cells
     from .plot import plan_figure
     plan_figure(result.table, out / f"{m.name}.cells.png")
     print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")

@@ -52,10 +52,11 @@ class CellInfeasible(LpmavError):
 
 class NoProgress(CellInfeasible):
     """A non-goal cell's LP is feasible but no exit makes certified progress (lp.md's progress
-    floor); ``reason`` says which exit and the remedy."""
+    floor); ``reason`` says which exit and the remedy, and reads on from "cell N" ("on the
+    patrol loop cannot make progress to cell 8: ...")."""
 
     def __init__(self, cell: int, reason: str) -> None:
-        LpmavError.__init__(self, f"cell {cell}: {reason}")
+        LpmavError.__init__(self, f"cell {cell} {reason}")
         self.cell, self.reason = cell, reason
 
 
@@ -70,10 +71,11 @@ class PlanInfeasible(LpmavError):
     exit_status = 3
 
     def __init__(self, cells: tuple[CellInfeasible, ...], *, n_cells: int = 0,
-                 notes: tuple[str, ...] = (), layout: object = None) -> None:
+                 notes: tuple[str, ...] = (), layout: object = None, summary: str = "") -> None:
         lines = "; ".join(str(c) for c in cells)
         super().__init__(f"{len(cells)} cell(s) infeasible, gain table not written: {lines}")
         self.cells, self.n_cells, self.notes, self.layout = cells, n_cells, notes, layout
+        self.summary = summary
 
 
 class UsageError(LpmavError):

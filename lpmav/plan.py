@@ -12,10 +12,9 @@ from .errors import CellInfeasible, NoProgress, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width
-from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
-                 solve_cells)
-from .parallel import Pool
+from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
 from .mission import Goal, Mission, Polygon
+from .parallel import Pool
 from .route import Routing, route
 
 log = logging.getLogger(__name__)
@@ -221,7 +220,8 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
         if failed is not None:
             failed.extend(dec.cells[f.cell] for f in failures)
         raise PlanInfeasible(tuple(failures), n_cells=len(dec.cells),
-                             layout=_layout(mission, dec, routing, exits))
+                             layout=_layout(mission, dec, routing, exits),
+                             summary=_summary(mission, params, dec, specs, exits, failures))
     solutions = [o for o in outcomes if isinstance(o, CellSolution)]
     routing = Routing(tuple(exits), routing.cycle, routing.goal, routing.distance)
     table = _table(mission, dec, routing, solutions)
@@ -284,6 +284,7 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
     out: list[CellSolution | CellInfeasible] = []
     exits = list(routing.exits)
     floor = -PROGRESS_FLOOR * params.u_max
+    stuck = 0
     for i in range(n):
         found = best[i]
         if found is None:
@@ -292,7 +293,10 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
             out.append(failed)
             continue
         if isinstance(found[1], FaceExit) and found[0].S_l > floor:
-            out.append(_no_progress(specs[i], params, i, found, routing, explicit))
+            stuck += 1
+            out.append(_no_progress(specs[i], params, i, found, routing, explicit,
+                                    remedy=stuck <= DETAILED_FAILURES))
+            exits[i] = found[1]
             continue
         out.append(found[0])
         exits[i] = found[1]
@@ -302,8 +306,13 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
     return out, exits
 
 
+#: Failing cells whose remedies are computed one by one (a few dozen LPs each) and printed in
+#: full; the others are summarised (``_summary``).
+DETAILED_FAILURES = 12
+
+
 def _no_progress(spec: CellSpec, params: LpParams, i: int, found: tuple[CellSolution, Exit],
-                 routing: Routing, explicit: bool) -> NoProgress:
+                 routing: Routing, explicit: bool, *, remedy: bool = True) -> NoProgress:
     """lp.md's progress floor failed on every exit of cell i: what, and the remedy."""
     from .lpdiag import no_progress  # a few more LPs, for failing cells only
     sol, exit_ = found
@@ -313,10 +322,65 @@ def _no_progress(spec: CellSpec, params: LpParams, i: int, found: tuple[CellSolu
     where = (f"on the patrol loop cannot make progress to cell {exit_.next}" if on_loop
              else f"cannot make progress to its exit (face {exit_.face}, to cell {exit_.next})")
     tried = "" if on_loop else " on any loop-free exit"
-    remedy = no_progress(cell, params, sol.S_l, explicit=explicit)
+    text = (no_progress(cell, params, sol.S_l, explicit=explicit) if remedy
+            else "lower c_v, raise max_speed, or split the cell (see the remedies above)")
     return NoProgress(i, f"{where}: S_l = {sol.S_l:.3g} is above the progress floor "
                       f"{-PROGRESS_FLOOR * params.u_max:.3g} ({PROGRESS_FLOOR:g} * u_max){tried}; "
-                      f"{remedy}")
+                      f"{text}")
+
+
+def _summary(mission: Mission, params: LpParams, dec: Decomposition, specs: list[CellSpec],
+             exits: list[Exit], failures: list[CellInfeasible]) -> str:
+    """One remedy for every failing cell at once, where the failures are all about progress:
+    the c_v[0] and the max_speed (max_accel) with which every one of them passes lp.md's
+    progress floor (two LPs a cell); and why auto cells were not refined further."""
+    from .lpdiag import _ceil3, _floor3, progress_limits
+    if not all(isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
+        return ""
+    c_v0: list[float] = []
+    u_max: list[float] = []
+    w_l: list[float] = []
+    neither: list[int] = []
+    for f in failures:
+        e = exits[f.cell]
+        spec = replace(specs[f.cell], exit_face=e.face) if isinstance(e, FaceExit) else specs[f.cell]
+        limits = progress_limits(spec, params)
+        if limits.get("w_l") is not None:
+            w_l.append(limits["w_l"])  # type: ignore[arg-type]
+            continue
+        if limits.get("c_v0") is not None and limits["c_v0"] > 0:  # type: ignore[operator]
+            c_v0.append(limits["c_v0"])  # type: ignore[arg-type]
+        if limits.get("u_max") is not None:
+            u_max.append(limits["u_max"])  # type: ignore[arg-type]
+        if (limits.get("c_v0") is None or limits["c_v0"] <= 0) and limits.get("u_max") is None:  # type: ignore[operator]
+            neither.append(f.cell)
+    limit = "max_speed" if params.order == 1 else "max_accel"
+    n = len(failures)
+    parts = []
+    if w_l:
+        who = "all" if len(w_l) == n else f"{len(w_l)} of the"
+        parts.append(f"{who} {n} failing cells pass with controller.w_l >= "
+                     f"{_ceil3(max(w_l))} (it is {params.w_l:g}), or with "
+                     "objective: progress")
+    if c_v0 and min(c_v0) < params.c_v[0]:
+        who = "all" if len(c_v0) == n else f"{len(c_v0)} of the"
+        parts.append(f"{who} {n} failing cells pass with c_v[0] <= "
+                     f"{_floor3(min(c_v0))} (it is {params.c_v[0]:g})")
+    if u_max and max(u_max) > params.u_max:
+        who = "all" if len(u_max) == n else f"{len(u_max)} of the"
+        parts.append(f"{who} {n} pass with {limit} >= {_ceil3(max(u_max))} "
+                     f"(it is {params.u_max:g})")
+    if neither:
+        ids = ", ".join(map(str, neither[:10])) + (", ..." if len(neither) > 10 else "")
+        parts.append(f"{len(neither)} (cells {ids}) pass with neither: their walls leave them "
+                     "too slow toward their exits (smaller cells or another shape)")
+    text = "; ".join(parts)
+    if mission.cells is None:
+        smallest = max(4 * mission.vehicle.clearance, 0.5)
+        text += ("; " if text else "") + (
+            f"auto cells are not refined below {smallest:.2g} m (4 x vehicle.clearance, at "
+            "least 0.5 m)")
+    return text
 
 
 def _unsolvable(cell: CellSpec, error: SolverError) -> CellInfeasible:
@@ -344,8 +408,7 @@ def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
 
 def _table(mission: Mission, dec: Decomposition, routing: Routing,
            solutions: list[CellSolution]) -> GainTable:
-    v, c = mission.vehicle, mission.controller
-    params = lp_params(mission)
+    v = mission.vehicle
     cells = []
     for i, sol in enumerate(solutions):
         m = sol.margins
