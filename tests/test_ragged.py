@@ -1,0 +1,86 @@
+"""Auto cells on ragged walls (issue 14): the generator's floors and the boundary layer along them."""
+from __future__ import annotations
+
+import importlib.util
+import math
+import random
+from pathlib import Path
+
+import pytest
+from shapely.geometry import Polygon as ShPolygon
+
+from lpmav.geometry import LAYER_FLOOR, decompose
+from lpmav.mission import parse
+from lpmav.plan import plan
+from lpmav.sim import default_starts, nominal_world, simulate_many
+
+_spec = importlib.util.spec_from_file_location(
+    "gen_ragged", Path(__file__).resolve().parent.parent / "tools" / "gen_ragged.py")
+assert _spec is not None and _spec.loader is not None
+gen_ragged = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(gen_ragged)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_generated_floors_have_the_features_of_real_ones(seed: int) -> None:
+    mission = gen_ragged.ragged_floor(seed)
+    assert 100 <= gen_ragged.vertex_count(mission) <= 500
+    rings = [mission["map"]["boundary"], *mission["map"]["obstacles"]]
+    free = ShPolygon(rings[0], rings[1:])
+    assert free.is_valid
+    edges = [math.dist(r[k], r[(k + 1) % len(r)]) for r in rings for k in range(len(r))]
+    assert sum(1 for e in edges if e <= 0.2) >= 8  # door jambs and the crack's sides
+    # ragged: consecutive edges of long walls turn by a pixel's worth, not exactly 0
+    turns = [abs(math.remainder(math.atan2(c[1] - b[1], c[0] - b[0])
+                                - math.atan2(b[1] - a[1], b[0] - a[0]), 2 * math.pi))
+             for r in rings for a, b, c in zip(r, r[1:] + r[:1], r[2:] + r[:2])]
+    assert sum(1 for t in turns if 0 < t < math.radians(10)) >= 50
+    # a thin gap below the clearance: the cabinet 0.05-0.25 m off the west wall
+    cabinet = min((ShPolygon(o) for o in mission["map"]["obstacles"]),
+                  key=lambda p: p.bounds[0])
+    assert 0.0 < ShPolygon(rings[0]).exterior.distance(cabinet) < 0.3
+    assert gen_ragged.ragged_floor(seed) == mission  # reproducible
+
+
+def _ragged_room(seed: int) -> dict:
+    """An 8 m x 4 m room whose south wall is traced with +-1 pixel runs of about 0.3 m."""
+    rng = random.Random(seed)
+    south = [[round(x * 0.05, 2), rng.choice([-0.05, 0.0, 0.05])]
+             for x in range(6, 160, 6)]
+    boundary = [[0.0, 0.0], *south, [8.0, 0.0], [8.0, 4.0], [0.0, 4.0]]
+    return {"lpmav": 1, "name": f"ragged-room-{seed}", "frame": "enu",
+            "map": {"boundary": boundary, "cells": "auto"},
+            "objective": {"goal": [7.0, 3.0]},
+            "vehicle": {"order": 1, "max_speed": 1.0, "clearance": 0.3}}
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_layer_along_a_ragged_wall_keeps_its_depth(seed: int) -> None:
+    """Every cell on the ragged south wall reaches LAYER_FLOOR clearances into the room: the
+    short, nearly collinear wall edges no longer thin the layer (they made 0.1-0.25 m quads)."""
+    mission = parse(_ragged_room(seed), source="room.yaml")
+    dec = decompose(mission)
+    clearance = mission.vehicle.clearance
+    for cell, nbrs in zip(dec.cells, dec.neighbors):
+        on_south = [k for k, n in enumerate(nbrs) if n is None
+                    and max(abs(cell[k][1]), abs(cell[(k + 1) % len(cell)][1])) <= 0.051
+                    and 0.5 < cell[k][0] < 7.5]
+        if on_south:
+            depth = max(y for _, y in cell)
+            assert depth >= LAYER_FLOOR * clearance * 0.95, (cell, depth)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 not done: the room's south-west corner cell, "
+                   "between the ragged wall's first short edge and the west wall, is infeasible "
+                   "with clearance 0.3 (at most 0.228 m); re-splitting does not save it")
+def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal() -> None:
+    mission = parse(_ragged_room(3), source="room.yaml")
+    result = plan(mission)
+    for c in result.table.cells:
+        if c.exit.__class__.__name__ == "FaceExit":
+            assert c.S_l <= -0.01 * 1.0  # every non-goal cell makes certified progress
+    world = nominal_world(result.table)
+    starts = default_starts(world, mission.vehicle.clearance)
+    runs = simulate_many(result.table, world, starts)
+    assert all(r.success for r in runs), {r.outcome for r in runs}
+    assert min(r.min_clearance_m for r in runs) >= mission.vehicle.clearance - 1e-6
