@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -86,6 +86,32 @@ def build(cells: Sequence[Polygon]) -> Decomposition:
                          tuple(tuple(c) for c in cells))
 
 
+def routable(dec: Decomposition) -> Decomposition:
+    """The decomposition as routing should see it: without the faces no exit can use.
+
+    A shared face in line with a wall face of the same cell (a straight vertex between them) is
+    no exit: at that vertex the wall's barrier keeps the vehicle from crossing the line the exit
+    lies on (lp.md: S_l = 0 at best, infeasible with a clearance). Such faces (a door throat's
+    continuation along its jambs, a wall run cut between two cells) are hidden from both cells'
+    neighbour lists; the cells keep their other faces, and the LP still sees the true neighbours.
+    """
+    hidden: set[tuple[int, int]] = set()
+    for i, (cell, nbrs) in enumerate(zip(dec.cells, dec.neighbors)):
+        n = len(cell)
+        for f, other in enumerate(nbrs):
+            if other is None:
+                continue
+            for g, at in (((f - 1) % n, f), ((f + 1) % n, (f + 1) % n)):
+                if nbrs[g] is None and abs(_turn(cell[at - 1], cell[at],
+                                                 cell[(at + 1) % n])) <= 1e-6:
+                    hidden |= {(i, other), (other, i)}
+    if not hidden:
+        return dec
+    neighbors = tuple(tuple(None if n is not None and (i, n) in hidden else n for n in nbrs)
+                      for i, nbrs in enumerate(dec.neighbors))
+    return replace(dec, neighbors=neighbors)
+
+
 # --- auto decomposition ---------------------------------------------------------------------
 
 def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polygon]:
@@ -102,8 +128,16 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
     limit = mission.max_cell_size
     goal = mission.objective.point if isinstance(mission.objective, Goal) else None
     pool = _VertexPool()
-    quads, triangles = layered_mesh(free, limit, goal, tol, mission.vehicle.clearance)
-    cells = [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
+    step = limit / 2 if limit is not None else math.inf
+    clearance = mission.vehicle.clearance
+    throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
+    try:
+        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed) for piece in pieces]
+    except _NoThroats:
+        throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
+    cells = [pool.cycle(t) for t in throats]
+    for quads, triangles in meshes:
+        cells += [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
     frozen = _inside_any(cells, pool, unmerged)
     cells = _merge(cells, pool, limit, keep, frozen)
@@ -111,12 +145,139 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
             for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
 
 
+#: A door jamb: a wall edge at most this long (m) ...
+JAMB_MAX = 0.6
+#: ... facing another one (normals within this angle of opposite) across at most this width (m).
+THROAT_ANGLE = math.radians(25.0)
+THROAT_MAX = 2.5
+#: |sin| of the turn at each end of a jamb: the wall turns back by at least 45 degrees there.
+JAMB_TURN = math.sin(math.radians(45.0))
+
+
+class _NoThroats(Exception):
+    """The pieces around the throats could not be meshed: decompose without throats."""
+
+
+def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
+                 clearance: float) -> tuple[list[list[Point]], list[ShPolygon],
+                                            dict[Point, Point]]:
+    """Door throats, the free space without them, and the spurs the layer must use.
+
+    A throat is the region between two short wall edges that face each other across a narrow
+    opening (the jambs of a door in a thick wall), continued along the jambs' lines by
+    ``LAYER_FLOOR * clearance`` on both sides: one convex cell with the two jambs as its walls and
+    its two ends as faces. A layer of quads along each jamb would cut a door into slivers (a
+    0.15 m jamb between two reflex corners leaves room for quads a few cm deep), and a cell whose
+    exit is the doorway itself touches both jamb corners at a vertex alone, whose corner barriers
+    (lp.md) then need a doorway of 2 sqrt(2) clearances; continued, the throat has a wall face at
+    each corner, and the wall quads beside the door take the continuation as their side.
+    ``fixed`` maps each jamb corner to the end of its continuation (its spur) and each end to
+    itself (no layer on a throat's end). The rest of the free space is layered and triangulated
+    piece by piece. Throats are taken narrowest first, apart from each other and from the goal.
+    Only with a clearance (without, a door is no narrower than its width).
+    """
+    if clearance <= 0:
+        return [], [free], {}
+    rings = []
+    for ring, outer in [(free.exterior, True)] + [(r, False) for r in free.interiors]:
+        coords = [(float(x), float(y)) for x, y in ring.coords[:-1]]
+        if (signed_area(coords) > 0) != outer:  # free space on the left of every edge
+            coords.reverse()
+        rings.append(coords)
+    # a jamb: a short wall edge whose two ends are sharp reflex corners (the wall turns back)
+    jambs = [(r[k], r[(k + 1) % len(r)]) for r in rings for k in range(len(r))
+             if 0 < math.dist(r[k], r[(k + 1) % len(r)]) <= JAMB_MAX
+             and _turn(r[k - 1], r[k], r[(k + 1) % len(r)]) < -JAMB_TURN
+             and _turn(r[k], r[(k + 1) % len(r)], r[(k + 2) % len(r)]) < -JAMB_TURN]
+    if len(jambs) < 2:
+        return [], [free]
+    mids = np.array([_mid(a, b) for a, b in jambs])
+    tree = shapely.STRtree(shapely.points(mids))
+    wall_edges = {(a, b) for r in rings for a, b in zip(r, r[1:] + r[:1])}
+    shapely.prepare(free)
+    candidates = []
+    for i, (p, q) in enumerate(jambs):
+        n_i = _left_normal(p, q)
+        for j in tree.query(shapely.Point(mids[i]), predicate="dwithin",
+                            distance=THROAT_MAX + JAMB_MAX).tolist():
+            if j <= i:
+                continue
+            r, t = jambs[j]
+            n_j = _left_normal(r, t)
+            if n_i[0] * n_j[0] + n_i[1] * n_j[1] > -math.cos(THROAT_ANGLE):
+                continue
+            across = (mids[j][0] - mids[i][0]) * n_i[0] + (mids[j][1] - mids[i][1]) * n_i[1]
+            if not 0 < across <= THROAT_MAX:
+                continue
+            # the jambs face each other squarely: each one's span along the other mostly shared
+            d = _unit(q[0] - p[0], q[1] - p[1])
+            a0, a1 = 0.0, math.dist(p, q)
+            b0, b1 = sorted(((x[0] - p[0]) * d[0] + (x[1] - p[1]) * d[1] for x in (r, t)))
+            overlap = min(a1, b1) - max(a0, b0)
+            if overlap < 0.8 * max(a1 - a0, b1 - b0):
+                continue
+            quad = [p, q, r, t]  # p->q and r->t face each other: counter-clockwise
+            if (len({p, q, r, t}) < 4 or (q, r) in wall_edges or (t, p) in wall_edges
+                    or min(_turn(quad[k - 1], quad[k], quad[(k + 1) % 4]) for k in range(4))
+                    <= 0.05 or max(math.dist(q, r), math.dist(t, p)) > step):
+                continue
+            poly = ShPolygon(quad)
+            if not poly.is_valid or not free.covers(poly.buffer(-100 * tol)):
+                continue
+            if goal is not None and poly.distance(shapely.Point(goal)) <= 1e3 * tol:
+                continue
+            ext = _continued(quad, LAYER_FLOOR * clearance)
+            ext_poly = ShPolygon(ext)
+            if not ext_poly.is_valid or not free.covers(ext_poly.buffer(-100 * tol)) or (
+                    free.boundary.intersection(ext_poly).length
+                    > math.dist(p, q) + math.dist(r, t) + 1e3 * tol):
+                continue  # the continuation runs into a wall
+            if goal is not None and ext_poly.distance(shapely.Point(goal)) <= clearance:
+                continue
+            candidates.append((across, quad, ext, ext_poly))
+    throats: list[list[Point]] = []
+    taken: list[ShPolygon] = []
+    fixed: dict[Point, Point] = {}
+    for _, quad, ext, poly in sorted(candidates, key=lambda c: c[0]):
+        if set(fixed) & set(ext) or any(poly.buffer(clearance).intersects(t) for t in taken):
+            continue
+        throats.append(ext)
+        taken.append(poly)
+        p, q, r, t = quad
+        p2, p, q, q2, r2, r, t, t2 = ext
+        fixed.update({p: p2, q: q2, r: r2, t: t2, p2: p2, q2: q2, r2: r2, t2: t2})
+    if not throats:
+        return [], [free], {}
+    rest = free.difference(shapely.union_all(taken))
+    pieces = [g for g in getattr(rest, "geoms", [rest]) if g.area > 0]
+    known = {p for r in rings for p in r} | set(fixed)
+    for piece in pieces:  # the cut must not move or add a vertex: else no throats
+        ring_pts = {(float(x), float(y)) for ring in [piece.exterior, *piece.interiors]
+                    for x, y in ring.coords}
+        if not ring_pts <= known or not piece.is_valid:
+            return [], [free], {}
+    return throats, pieces, fixed
+
+
+def _continued(quad: list[Point], length: float) -> list[Point]:
+    """A throat [p, q, r, t] (jambs p->q and r->t) continued by ``length`` beyond both ends of
+    both jambs: [p', p, q, q', r', r, t, t'], counter-clockwise."""
+    p, q, r, t = quad
+
+    def beyond(a: Point, b: Point) -> Point:  # from b, away from a
+        d = _unit(b[0] - a[0], b[1] - a[1])
+        return (b[0] + length * d[0], b[1] + length * d[1])
+
+    return [beyond(q, p), p, q, beyond(p, q), beyond(t, r), r, t, beyond(r, t)]
+
+
 _TRIANGULATION_FAILED = ("could not triangulate the free space (walls too close to each other "
                          "for their length); simplify the map or give explicit cells")
 
 
 def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
-                 clearance: float = 0.0) -> tuple[list[list[Point]], list[list[Point]]]:
+                 clearance: float = 0.0, fixed: dict[Point, Point] | None = None,
+                 ) -> tuple[list[list[Point]], list[list[Point]]]:
     """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
     Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
@@ -127,21 +288,30 @@ def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: 
     triangulated from the offset points, the goal and (with ``limit``) a lattice of spacing
     ``limit / 2``; an offset edge missing from the triangulation is halved, with its quad
     (segment recovery, as in Ruppert's). The quads are not triangulated: their vertices would
-    make cocircular sets whose Delaunay diagonal is a coin toss.
+    make cocircular sets whose Delaunay diagonal is a coin toss. ``fixed`` (see
+    ``door_throats``): spur ends that must be kept; edges between fixed ends get no quad, and
+    raise _NoThroats if the triangulation misses them.
     """
+    fixed = fixed or {}
     from scipy.spatial import Delaunay
 
     step = limit / 2 if limit is not None else math.inf
     rings = _wall_rings(free, step, goal, tol)
-    offsets = _layer(free, rings, limit, goal, clearance)
+    offsets = _layer(free, rings, limit, goal, clearance, fixed)
     quads: dict[tuple[Point, Point], list[Point]] = {}  # inner (offset) edge -> its quad
+    links: dict[Point, Point] = {}  # inner edges without a quad: a throat's ends
     for ring, offset in zip(rings, offsets):
         n = len(ring)
         for k in range(n):
             a, b = offset[k], offset[(k + 1) % n]
-            for q in _halved_to(limit, [ring[k], ring[(k + 1) % n], b, a]):
+            v, w = ring[k], ring[(k + 1) % n]
+            if a == v or b == w or a == b:  # an edge of a throat's end or continuation
+                if a != b:
+                    links[a] = b
+                continue
+            for q in _halved_to(limit, [v, w, b, a]):
                 quads[(q[3], q[2])] = q
-    offsets = _inner_rings(rings, quads)
+    offsets = _inner_rings(rings, quads, links)
     inner = ShPolygon(offsets[0], offsets[1:])
     if not inner.is_valid or inner.area <= 0:
         raise MissionError("", "map", _TRIANGULATION_FAILED)
@@ -157,6 +327,8 @@ def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: 
         triangles = _inner_triangles(Delaunay, sorted(pts), inner, tol)
         edges = {e for t in triangles for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
         # a quad [v, w, b, a] runs b -> a along its inner edge, the triangle beside it a -> b
+        if any((a, b) not in edges for a, b in links.items()):
+            raise _NoThroats()
         missing = [e for e in quads if e not in edges]
         if not missing:
             break
@@ -213,16 +385,18 @@ def _halved_to(limit: float | None, quad: list[Point]) -> list[list[Point]]:
     return [q for half in _halves(quad) for q in _halved_to(limit, half)]
 
 
-def _inner_rings(rings: list[list[Point]],
-                 quads: dict[tuple[Point, Point], list[Point]]) -> list[list[Point]]:
-    """Each ring's offset polyline through every quad's inner vertices, in ring order."""
+def _inner_rings(rings: list[list[Point]], quads: dict[tuple[Point, Point], list[Point]],
+                 links: dict[Point, Point] | None = None) -> list[list[Point]]:
+    """Each ring's offset polyline through every quad's inner vertices (and along ``links``,
+    inner edges without a quad), in ring order."""
     after = {a: b for (a, b) in quads}  # key (a, b): inner edge from a to b, ring direction
+    after.update(links or {})
     first: dict[Point, Point] = {}  # wall vertex -> inner vertex of the first quad starting there
     for q in quads.values():
         first.setdefault(q[0], q[3])
     out = []
     for ring in rings:
-        start = first[ring[0]]
+        start = next(first[v] for v in ring if v in first)
         line, p = [start], after[start]
         while p != start:
             line.append(p)
@@ -245,10 +419,13 @@ def _wall_rings(free: ShPolygon, step: float, goal: Point | None,
 
 
 def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
-           goal: Point | None, clearance: float) -> list[list[Point]]:
+           goal: Point | None, clearance: float,
+           fixed: dict[Point, Point] | None = None) -> list[list[Point]]:
     """Offset point of every wall vertex: along its bisector, at a depth that keeps the layer
     quads convex, clear of each other, of the goal and of the walls opposite; where there is
-    room, at least three clearances deep (a thinner quad would lie in the clearance band)."""
+    room, at least three clearances deep (a thinner quad would lie in the clearance band).
+    A vertex in ``fixed`` has that offset point, whatever its neighbours do."""
+    fixed = fixed or {}
     cap = max(limit / 3, 3 * clearance) if limit is not None else math.inf
     goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
     if goal is not None and any(goal in ring for ring in rings):
@@ -271,18 +448,27 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
                 floor = min(floor, length)
             l_ring.append(max(length, floor))
             f_ring.append(floor)
+        for k, v in enumerate(ring):
+            if v in fixed:  # a throat's spur: along the jamb, as deep as the continuation
+                d = (fixed[v][0] - v[0], fixed[v][1] - v[1])
+                length = math.hypot(d[0], d[1])
+                d_ring[k] = ((d[0] / length, d[1] / length) if length else (0.0, 0.0), 1.0)
+                l_ring[k] = f_ring[k] = length
         for _ in range(2):  # neighbours of similar depth keep the quads convex
             l_ring = [max(f_ring[k], min(l_ring[k - 1], l_ring[k], l_ring[(k + 1) % n]) * 0.5
                           + l_ring[k] * 0.5)
-                      if l_ring[k] > 1.5 * min(l_ring[k - 1], l_ring[(k + 1) % n]) else l_ring[k]
+                      if l_ring[k] > 1.5 * min(l_ring[k - 1], l_ring[(k + 1) % n])
+                      and ring[k] not in fixed else l_ring[k]
                       for k in range(n)]
         dirs.append(d_ring)
         depth.append(l_ring)
         floors.append(f_ring)
     for _ in range(CLASH_ROUNDS):
-        offsets = [[(v[0] + l * f * m[0], v[1] + l * f * m[1]) for v, (m, f), l in zip(r, d, ls)]
+        offsets = [[fixed[v] if v in fixed else (v[0] + l * f * m[0], v[1] + l * f * m[1])
+                    for v, (m, f), l in zip(r, d, ls)]
                    for r, d, ls in zip(rings, dirs, depth)]
-        bad = _layer_clashes(rings, offsets, free)
+        bad = {(i, k) for i, k in _layer_clashes(rings, offsets, free, fixed)
+               if rings[i][k] not in fixed}
         if not bad:
             return offsets
         for ring_i, k in bad:
@@ -291,6 +477,11 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
                 floors[ring_i][k] *= CLASH_SHRINK
             depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, floors[ring_i][k])
     return offsets
+
+
+def _left_normal(u: Point, v: Point) -> Point:
+    """Unit normal of u->v on its left (into the free space)."""
+    return _unit(u[1] - v[1], v[0] - u[0])
 
 
 def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
@@ -304,22 +495,29 @@ def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
 
 
 def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
-                   free: ShPolygon) -> set[tuple[int, int]]:
-    """Wall vertices whose spur or offset edge leaves the free space or meets another's."""
+                   free: ShPolygon, fixed: dict[Point, Point] | None = None,
+                   ) -> set[tuple[int, int]]:
+    """Wall vertices whose spur or offset edge leaves the free space or meets another's
+    (edges along a throat, between two ``fixed`` vertices, are the throat's own)."""
+    fixed = fixed or {}
     segs: list[tuple[Point, Point]] = []
     owner: list[tuple[tuple[int, int], ...]] = []
     for i, (ring, off) in enumerate(zip(rings, offsets)):
         n = len(ring)
         for k in range(n):
-            segs.append((ring[k], off[k]))
-            owner.append(((i, k),))
-            segs.append((off[k], off[(k + 1) % n]))
-            owner.append(((i, k), (i, (k + 1) % n)))
+            if off[k] != ring[k]:
+                segs.append((ring[k], off[k]))
+                owner.append(((i, k),))
+            if not (ring[k] in fixed and ring[(k + 1) % n] in fixed):
+                segs.append((off[k], off[(k + 1) % n]))
+                owner.append(((i, k), (i, (k + 1) % n)))
     lines = shapely.linestrings([[a, b] for a, b in segs])
     bad: set[tuple[int, int]] = set()
     for i, (ring, off) in enumerate(zip(rings, offsets)):
         n = len(ring)
         for k in range(n):
+            if ring[k] in fixed and ring[(k + 1) % n] in fixed:
+                continue
             quad = [ring[k], ring[(k + 1) % n], off[(k + 1) % n], off[k]]
             if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= 1e-6:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower

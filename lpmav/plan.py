@@ -9,10 +9,10 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from . import __version__
-from .errors import CellInfeasible, NoProgress, PlanInfeasible, SolverError
+from .errors import CellInfeasible, MissionError, NoProgress, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
-from .geometry import Decomposition, decompose, diameter, min_width
+from .geometry import Decomposition, decompose, diameter, min_width, routable
 from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
                  solve_cells)
 from .parallel import Pool
@@ -177,6 +177,15 @@ def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Sta
     raise AssertionError("unreachable: the last pass does not refine")
 
 
+def _route(mission: Mission, dec: Decomposition) -> Routing:
+    """Routing on the faces an exit can use (``geometry.routable``); where hiding the others
+    cuts a cell off, routing on every face (that cell then fails its LP and says why)."""
+    try:
+        return route(mission, routable(dec))
+    except MissionError:
+        return route(mission, dec)
+
+
 class _Refine(Exception):
     """Auto cells too large: plan again with ``size``."""
 
@@ -198,7 +207,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
     t1 = time.perf_counter()
     if stage is not None:
         stage("routing")
-    routing = route(mission, dec)
+    routing = _route(mission, dec)
     t2 = time.perf_counter()
     params = lp_params(mission)
     specs = cell_specs(dec, routing)
