@@ -26,6 +26,10 @@ _COLLINEAR = 1e-9  # |sin| of a turn below which three points count as collinear
 #: Layer quads are at least this many clearances deep where the free width allows: a quad
 #: shallower than the clearance can only leave through its inner face (lp.md's wall barrier).
 LAYER_FLOOR = 1.5
+#: |sin| of the least turn a merged cell may make at a vertex another cell also uses: a face
+#: nearly in line with an exit face leaves the exit little room for progress (lp.md: none when
+#: exactly in line), and Hertel-Mehlhorn on ragged walls makes many such vertices.
+MERGE_TURN = 0.1
 #: Rounds of the layer's clash repair, and the factor a clashing spur shrinks by each round.
 CLASH_ROUNDS = 40
 CLASH_SHRINK = 0.8
@@ -732,7 +736,7 @@ def _convex_at(cycle: list[int], pts: list[Point], at: tuple[int, int], *,
     for k, v in enumerate(cycle):
         if v in at:
             turn = _turn(pts[cycle[k - 1]], pts[v], pts[cycle[(k + 1) % n]])
-            if turn < (_COLLINEAR if v in strict else -_COLLINEAR):
+            if turn < (MERGE_TURN if v in strict else -_COLLINEAR):
                 return False
     return True
 

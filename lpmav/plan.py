@@ -17,7 +17,7 @@ from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Out
                  solve_cells)
 from .parallel import Pool
 from .mission import Goal, Mission, Polygon
-from .route import Routing, route
+from .route import Routing, face_between, route
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -150,6 +150,46 @@ def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
     raise AssertionError("unreachable: the last round raises or returns")
 
 
+#: A failing cell tries at most this many exits toward neighbours that are not closer.
+REROUTE_TRIES = 6
+
+
+def _reroute(specs: list[CellSpec], params: LpParams, dec: Decomposition, routing: Routing,
+             outcomes: list[CellSolution | CellInfeasible], exits: list[Exit], pool: Pool,
+             timing: dict[str, float]) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
+    """A cell that fails on every exit toward a closer neighbour tries the others, nearest to
+    the goal first: an exit into cell n keeps the routing loop-free as long as the exits from n
+    on do not come back to the cell (followed with the exits as they are now). The cells that
+    exit into it are unaffected: they only need it to reach the goal, which it still does."""
+    floor = -PROGRESS_FLOOR * params.u_max
+    out, exits = list(outcomes), list(exits)
+    for i, o in enumerate(outcomes):
+        if not isinstance(o, CellInfeasible) or not isinstance(exits[i], FaceExit):
+            continue
+        if routing.distance and routing.distance[i] == 0.0:
+            continue  # on a patrol cycle: its exit is the cycle's
+        tried = 0
+        for n in sorted({n for n in dec.neighbors[i] if n is not None},
+                        key=lambda n: (routing.distance[n] if routing.distance else 0.0, n)):
+            if n == exits[i].next or tried >= REROUTE_TRIES:  # type: ignore[union-attr]
+                continue
+            j, seen = n, set()
+            while isinstance(exits[j], FaceExit) and j != i and j not in seen:
+                seen.add(j)
+                j = exits[j].next  # type: ignore[union-attr]
+            if j == i or j in seen:
+                continue
+            face = face_between(dec, i, n)
+            assert face is not None
+            tried += 1
+            (sol,) = _solve([replace(specs[i], exit_face=face)], params, [i], pool, None, timing)
+            if isinstance(sol, CellSolution) and sol.violation <= CERT_TOL and sol.S_l <= floor:
+                out[i], exits[i] = sol, FaceExit(face, n)
+                log.info("cell %d: re-routed through face %d to cell %d", i, face, n)
+                break
+    return out, exits
+
+
 def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Stage | None,
              unmerged: list[Polygon], failed: list[Polygon] | None,
              started: float) -> PlanResult:
@@ -216,6 +256,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
         stage("solving")
     outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing,
                                    explicit=mission.cells is not None)
+    outcomes, exits = _reroute(specs, params, dec, routing, outcomes, exits, pool, timing)
     failures = [o for o in outcomes if isinstance(o, CellInfeasible)]
     if failures:
         floor = max(4 * mission.vehicle.clearance, 0.5)
