@@ -29,7 +29,10 @@ LAYER_FLOOR = 1.5
 #: |sin| of the least turn a merged cell may make at a vertex another cell also uses: a face
 #: nearly in line with an exit face leaves the exit little room for progress (lp.md: none when
 #: exactly in line), and Hertel-Mehlhorn on ragged walls makes many such vertices.
-MERGE_TURN = 0.1
+MERGE_TURN = 0.17  # sin(9.8 degrees)
+#: |sin| of the least turn at a layer quad's corners (as MERGE_TURN: a quad nearly a triangle has
+#: a face nearly in line with its exit). A spur is shortened until its quads turn this much.
+QUAD_TURN = 0.17
 #: Rounds of the layer's clash repair, and the factor a clashing spur shrinks by each round.
 CLASH_ROUNDS = 40
 CLASH_SHRINK = 0.8
@@ -523,7 +526,7 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             if ring[k] in fixed and ring[(k + 1) % n] in fixed:
                 continue
             quad = [ring[k], ring[(k + 1) % n], off[(k + 1) % n], off[k]]
-            if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= 1e-6:
+            if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= QUAD_TURN:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
     hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
