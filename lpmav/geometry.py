@@ -197,7 +197,7 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
              and _turn(r[k - 1], r[k], r[(k + 1) % len(r)]) < -JAMB_TURN
              and _turn(r[k], r[(k + 1) % len(r)], r[(k + 2) % len(r)]) < -JAMB_TURN]
     if len(jambs) < 2:
-        return [], [free]
+        return [], [free], {}
     mids = np.array([_mid(a, b) for a, b in jambs])
     tree = shapely.STRtree(shapely.points(mids))
     wall_edges = {(a, b) for r in rings for a, b in zip(r, r[1:] + r[:1])}
@@ -470,14 +470,20 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         dirs.append(d_ring)
         depth.append(l_ring)
         floors.append(f_ring)
+    # a quad that turns too little is made shallower down to its floor and to half its depth
+    soft_floor = [[max(f, 0.5 * d) for f, d in zip(fs, ds)] for fs, ds in zip(floors, depth)]
     for _ in range(CLASH_ROUNDS):
         offsets = [[fixed[v] if v in fixed else (v[0] + l * f * m[0], v[1] + l * f * m[1])
                     for v, (m, f), l in zip(r, d, ls)]
                    for r, d, ls in zip(rings, dirs, depth)]
-        bad = {(i, k) for i, k in _layer_clashes(rings, offsets, free, fixed)
-               if rings[i][k] not in fixed}
-        if not bad:
+        hard, soft = _layer_clashes(rings, offsets, free, fixed)
+        bad = {(i, k) for i, k in hard if rings[i][k] not in fixed}
+        soft = {(i, k) for i, k in soft if rings[i][k] not in fixed
+                and depth[i][k] > soft_floor[i][k] * (1 + 1e-9)}
+        if not bad and not soft:
             return offsets
+        for ring_i, k in soft - bad:
+            depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, soft_floor[ring_i][k])
         for ring_i, k in bad:
             # shrink gently, down to the floor first; a clash that persists there lowers it
             if depth[ring_i][k] <= floors[ring_i][k] * (1 + 1e-9):
@@ -503,9 +509,11 @@ def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
 
 def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
                    free: ShPolygon, fixed: dict[Point, Point] | None = None,
-                   ) -> set[tuple[int, int]]:
-    """Wall vertices whose spur or offset edge leaves the free space or meets another's
-    (edges along a throat, between two ``fixed`` vertices, are the throat's own)."""
+                   ) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+    """Wall vertices whose spur or offset edge leaves the free space or meets another's, or
+    whose quad is not convex (the first set), and those whose quad is convex but turns less
+    than QUAD_TURN somewhere (the second). Edges along a throat, between two ``fixed``
+    vertices, are the throat's own."""
     fixed = fixed or {}
     segs: list[tuple[Point, Point]] = []
     owner: list[tuple[tuple[int, int], ...]] = []
@@ -520,14 +528,18 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
                 owner.append(((i, k), (i, (k + 1) % n)))
     lines = shapely.linestrings([[a, b] for a, b in segs])
     bad: set[tuple[int, int]] = set()
+    shallow: set[tuple[int, int]] = set()
     for i, (ring, off) in enumerate(zip(rings, offsets)):
         n = len(ring)
         for k in range(n):
             if ring[k] in fixed and ring[(k + 1) % n] in fixed:
                 continue
             quad = [ring[k], ring[(k + 1) % n], off[(k + 1) % n], off[k]]
-            if min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4)) <= QUAD_TURN:
+            turn = min(_turn(quad[j - 1], quad[j], quad[(j + 1) % 4]) for j in range(4))
+            if turn <= 1e-6:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
+            elif turn <= QUAD_TURN:
+                shallow.update({(i, k), (i, (k + 1) % n)})
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
     hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
     tree = shapely.STRtree(lines)
@@ -542,7 +554,7 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     for j in hit:
         if len(owner[j]) == 2 and not spurs & set(owner[j]):
             bad.update(owner[j])
-    return bad
+    return bad, shallow - bad
 
 
 def _unit(x: float, y: float) -> Point:
