@@ -8,14 +8,15 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from . import __version__
-from .errors import CellInfeasible, NoProgress, PlanInfeasible, SolverError
+from .errors import CellInfeasible, MissionError, NoProgress, PlanInfeasible, SolverError
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
-from .geometry import Decomposition, decompose, diameter, min_width
-from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
-from .mission import Goal, Mission, Polygon
+from .geometry import Decomposition, decompose, diameter, min_width, routable
+from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
+                 solve_cells)
 from .parallel import Pool
-from .route import Routing, route
+from .mission import Goal, Mission, Polygon
+from .route import Routing, face_between, route
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
@@ -117,7 +118,7 @@ def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1,
         return _resplit(mission, progress, pool, stage)
 
 
-# --- re-splitting cells that fail (issue 14) ------------------------------------------------
+# --- re-splitting auto cells that fail (issue 14) -------------------------------------------
 
 #: Auto cells whose LP fails are re-split (their pieces left unmerged) at most this many times.
 RESPLIT_ROUNDS = 3
@@ -129,32 +130,75 @@ def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
     (smaller cells, more exits to choose from), keeping the regions of earlier rounds."""
     unmerged: list[Polygon] = []
     notes: list[str] = []
+    started = time.perf_counter()
     for round_ in range(RESPLIT_ROUNDS + 1):
         failed: list[Polygon] = []
         try:
             result = _refined(mission, progress, pool, stage, unmerged,
                               failed if round_ < RESPLIT_ROUNDS and mission.cells is None
-                              else None)
+                              else None, started)
         except PlanInfeasible as e:
             if not failed:
                 e.notes = tuple(notes) + e.notes
                 raise
-            notes.append(f"{len(failed)} auto cell(s) failed their LP: re-split and re-planned")
+            notes.append(f"re-split {len(failed)} auto cell(s) that failed their LP "
+                         "(their pieces left unmerged) and re-planned")
             unmerged += failed
             continue
         return replace(result, notes=tuple(notes) + result.notes)
     raise AssertionError("unreachable: the last round raises or returns")
 
 
+#: A failing cell tries at most this many exits toward neighbours that are not closer.
+REROUTE_TRIES = 6
+
+
+def _reroute(specs: list[CellSpec], params: LpParams, dec: Decomposition, routing: Routing,
+             outcomes: list[CellSolution | CellInfeasible], exits: list[Exit], pool: Pool,
+             timing: dict[str, float]) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
+    """A cell that fails on every exit toward a closer neighbour tries the others, nearest to
+    the goal first: an exit into cell n keeps the routing loop-free as long as the exits from n
+    on do not come back to the cell (followed with the exits as they are now). The cells that
+    exit into it are unaffected: they only need it to reach the goal, which it still does."""
+    floor = -PROGRESS_FLOOR * params.u_max
+    out, exits = list(outcomes), list(exits)
+    for i, o in enumerate(outcomes):
+        if not isinstance(o, CellInfeasible) or not isinstance(exits[i], FaceExit):
+            continue
+        if routing.distance and routing.distance[i] == 0.0:
+            continue  # on a patrol cycle: its exit is the cycle's
+        tried = 0
+        for n in sorted({n for n in dec.neighbors[i] if n is not None},
+                        key=lambda n: (routing.distance[n] if routing.distance else 0.0, n)):
+            if n == exits[i].next or tried >= REROUTE_TRIES:  # type: ignore[union-attr]
+                continue
+            j, seen = n, set()
+            while isinstance(exits[j], FaceExit) and j != i and j not in seen:
+                seen.add(j)
+                j = exits[j].next  # type: ignore[union-attr]
+            if j == i or j in seen:
+                continue
+            face = face_between(dec, i, n)
+            assert face is not None
+            tried += 1
+            (sol,) = _solve([replace(specs[i], exit_face=face)], params, [i], pool, None, timing)
+            if isinstance(sol, CellSolution) and sol.violation <= CERT_TOL and sol.S_l <= floor:
+                out[i], exits[i] = sol, FaceExit(face, n)
+                log.info("cell %d: re-routed through face %d to cell %d", i, face, n)
+                break
+    return out, exits
+
+
 def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Stage | None,
-             unmerged: list[Polygon], failed: list[Polygon] | None) -> PlanResult:
+             unmerged: list[Polygon], failed: list[Polygon] | None,
+             started: float) -> PlanResult:
     notes: list[str] = []
-    started = time.perf_counter()
     for round_ in range(REFINE_ROUNDS + 1):
         pass_started = time.perf_counter()
         try:
-            result = _plan_once(mission, progress, pool, stage, refine=round_ < REFINE_ROUNDS,
-                                unmerged=unmerged, failed=failed)
+            result = _plan_once(mission, progress, pool, stage,
+                                refine=round_ < REFINE_ROUNDS, unmerged=unmerged,
+                                failed=failed)
         except _Refine as r:
             ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
             at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
@@ -166,9 +210,19 @@ def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Sta
         except PlanInfeasible as e:
             e.notes = tuple(notes) + e.notes
             raise
-        t = replace(result.timings, passes=round_ + 1, earlier_passes_s=pass_started - started)
+        t = replace(result.timings, passes=round_ + 1,
+                    earlier_passes_s=pass_started - started)
         return replace(result, timings=t, notes=tuple(notes) + result.notes)
     raise AssertionError("unreachable: the last pass does not refine")
+
+
+def _route(mission: Mission, dec: Decomposition) -> Routing:
+    """Routing on the faces an exit can use (``geometry.routable``); where hiding the others
+    cuts a cell off, routing on every face (that cell then fails its LP and says why)."""
+    try:
+        return route(mission, routable(dec))
+    except MissionError:
+        return route(mission, dec)
 
 
 class _Refine(Exception):
@@ -183,8 +237,8 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
                stage: Stage | None = None, *, refine: bool = True,
                unmerged: list[Polygon] | None = None,
                failed: list[Polygon] | None = None) -> PlanResult:
-    """One plan. ``unmerged``: regions of auto cells left unmerged; ``failed``, when given,
-    receives the polygons of the cells that fail before PlanInfeasible is raised."""
+    """One plan. ``unmerged``: regions where auto cells are left unmerged; ``failed``, when
+    given, receives the polygons of the cells that fail before PlanInfeasible is raised."""
     t0 = time.perf_counter()
     if stage is not None:
         stage("decomposing")
@@ -192,7 +246,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
     t1 = time.perf_counter()
     if stage is not None:
         stage("routing")
-    routing = route(mission, dec)
+    routing = _route(mission, dec)
     t2 = time.perf_counter()
     params = lp_params(mission)
     specs = cell_specs(dec, routing)
@@ -201,6 +255,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
         stage("solving")
     outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing,
                                    explicit=mission.cells is not None)
+    outcomes, exits = _reroute(specs, params, dec, routing, outcomes, exits, pool, timing)
     failures = [o for o in outcomes if isinstance(o, CellInfeasible)]
     if failures:
         floor = max(4 * mission.vehicle.clearance, 0.5)
