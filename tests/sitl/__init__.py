@@ -1,0 +1,1 @@
+"""Flights against real autopilots (ArduCopter SITL, PX4 SIH) from ../shared/sitl."""

@@ -1,0 +1,448 @@
+"""Real autopilots in the loop: ArduCopter SITL and PX4 SIH from ``../shared/sitl`` (beside the
+repository), skipped when that folder is absent.
+
+Both run in real time and need ~40 s before they can arm, so the flights run concurrently: the
+session fixture ``flights`` starts one chain of flights per SITL instance (N = 4..7) in a thread at
+once, and each test waits for the flight it judges. Every judgement comes from a MAVLink link of the
+autopilot's own (``Observer``: ArduPilot's SERIAL0 TCP port, PX4's gimbal link), never from what
+lpmav logged: the autopilot's position estimate, mode and arming state, in the mission frame of the
+``--origin`` the flight was given. Every process (SITLs, lpmav, relays, fix senders) is killed by the
+fixture's finalizer, also when a test fails.
+"""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402  (after MAVLINK20: the observer speaks MAVLink 2)
+
+REPO = Path(__file__).resolve().parents[2]
+SHARED_SITL = Path(__file__).parents[2].parent / "shared" / "sitl"
+ROOM = Path(__file__).resolve().parent / "room.yaml"
+
+#: HEARTBEAT.autopilot of each flavor.
+AUTOPILOT_ID = {"ardupilot": mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                "px4": mavutil.mavlink.MAV_AUTOPILOT_PX4}
+
+
+def sitl_missing() -> str | None:
+    """Why the SITL tests cannot run here, or None."""
+    for need in ("ardupilot/arducopter", "ardupilot/copter.parm", "px4/bin/px4", "px4/etc"):
+        if not (SHARED_SITL / need).exists():
+            return (f"real-autopilot SITL not found: {SHARED_SITL / need} is absent (these tests "
+                    "need ../shared/sitl beside the repository)")
+    return None
+
+
+# --- processes ------------------------------------------------------------------------------
+
+class Procs:
+    """Every process a session started; ``kill_all`` ends them (SIGTERM, then SIGKILL)."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self.lock = threading.Lock()
+        self.closed = False
+
+    def start(self, args: list[str], *, cwd: Path, out: Path,
+              env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+        with self.lock:
+            if self.closed:
+                raise RuntimeError("session is shutting down")
+            with open(out, "wb") as f:
+                p = subprocess.Popen(args, cwd=cwd, stdout=f, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+            self.procs.append(p)
+            return p
+
+    @staticmethod
+    def stop(p: subprocess.Popen[bytes], timeout: float = 5.0) -> int:
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=timeout)
+        return int(p.returncode)
+
+    def kill_all(self) -> None:
+        with self.lock:
+            self.closed = True
+            procs = list(self.procs)
+        for p in procs:
+            try:
+                self.stop(p, timeout=3.0)
+            except Exception:  # noqa: BLE001 -- keep killing the others
+                p.kill()
+
+
+def start_ardupilot(procs: Procs, d: Path, n: int, *extra: str) -> subprocess.Popen[bytes]:
+    """ArduCopter SITL instance ``n`` as ``run-ardupilot DIR N`` does, plus ``extra`` arguments
+    (e.g. ``--serial1 udpclient:127.0.0.1:PORT``)."""
+    d.mkdir(parents=True, exist_ok=True)
+    ap = SHARED_SITL / "ardupilot"
+    return procs.start([str(ap / "arducopter"), "--model", "+", "--speedup", "1", "--defaults",
+                        str(ap / "copter.parm"), "-I", str(n), "--home", "42.3898,-71.1476,14,0",
+                        "-w", *extra], cwd=d, out=d / "sitl.log")
+
+
+def start_px4(procs: Procs, d: Path, n: int) -> subprocess.Popen[bytes]:
+    """PX4 SIH instance ``n`` as ``run-px4 DIR N`` does. PX4's start scripts call its modules by
+    their ``px4-NAME`` links on PATH; this gives them a bin folder of real symbolic links (the
+    shared copy may hold them as plain files)."""
+    bin_dir = d / "bin"
+    bin_dir.mkdir(parents=True, exist_ok=True)
+    (d / "rootfs").mkdir(exist_ok=True)
+    src = SHARED_SITL / "px4" / "bin"
+    (bin_dir / "px4").symlink_to(src / "px4")
+    for f in src.iterdir():
+        if f.name.startswith("px4-"):
+            if f.suffix == ".sh":
+                (bin_dir / f.name).write_bytes(f.read_bytes())
+            else:
+                (bin_dir / f.name).symlink_to("px4")
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ.get('PATH', '')}",
+           "PX4_SYS_AUTOSTART": "10040", "PX4_SIM_MODEL": "sihsim_quadx",
+           "PX4_SIMULATOR": "sihsim", "HEADLESS": "1"}
+    return procs.start([str(bin_dir / "px4"), "-d", "-i", str(n), "-w", str(d / "rootfs"),
+                        str(SHARED_SITL / "px4" / "etc")], cwd=d, out=d / "px4.log", env=env)
+
+
+# --- the observer: the autopilot's own account ----------------------------------------------
+
+@dataclass
+class Observer:
+    """Reads one autopilot link in a thread: LOCAL_POSITION_NED samples ``(t, north, east, down,
+    vn, ve)``, heartbeats ``(t, mode, armed)`` and STATUSTEXTs ``(t, text)``; ``t`` is
+    ``time.monotonic()`` at arrival. Also the pilot: ``command`` sends COMMAND_LONG."""
+
+    url: str
+    flavor: str
+    samples: list[tuple[float, float, float, float, float, float]] = field(default_factory=list)
+    beats: list[tuple[float, str, bool]] = field(default_factory=list)
+    texts: list[tuple[float, str]] = field(default_factory=list)
+    acks: list[tuple[float, int, int]] = field(default_factory=list)
+    target: tuple[int, int] | None = None
+    stop: bool = False
+
+    def __post_init__(self) -> None:
+        self.conn: Any = None
+        self.send_lock = threading.Lock()
+        self.ready = threading.Event()
+        self.thread = threading.Thread(target=self._run, name=f"observer {self.url}", daemon=True)
+        self.thread.start()
+
+    def _connect(self) -> Any:
+        deadline = time.monotonic() + 20.0
+        while True:  # a TCP SITL port opens a moment after the process starts
+            try:
+                return mavutil.mavlink_connection(self.url, source_system=246,
+                                                  source_component=190)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+
+    def _run(self) -> None:
+        try:
+            self.conn = self._connect()
+        except OSError as e:
+            self.texts.append((time.monotonic(), f"observer could not connect: {e}"))
+            return
+        self.ready.set()
+        next_ask = 0.0
+        while not self.stop:
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            except (OSError, ConnectionError):
+                time.sleep(0.1)
+                continue
+            now = time.monotonic()
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "HEARTBEAT":
+                if msg.autopilot != AUTOPILOT_ID[self.flavor]:
+                    continue
+                self.target = (msg.get_srcSystem(), msg.get_srcComponent())
+                armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.beats.append((now, mavutil.mode_string_v10(msg), armed))
+                if now > next_ask:  # LOCAL_POSITION_NED at 50 Hz (ArduPilot streams less)
+                    self.command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 20000)
+                    next_ask = now + 5.0
+            elif self.target is None or msg.get_srcSystem() != self.target[0]:
+                continue
+            elif kind == "LOCAL_POSITION_NED":
+                self.samples.append((now, msg.x, msg.y, msg.z, msg.vx, msg.vy))
+            elif kind == "STATUSTEXT":
+                self.texts.append((now, msg.text))
+            elif kind == "COMMAND_ACK":
+                self.acks.append((now, msg.command, msg.result))
+
+    def command(self, command: int, *params: float) -> None:
+        assert self.target is not None, "no autopilot heartbeat yet"
+        p = [*params, *[0.0] * (7 - len(params))]
+        with self.send_lock:
+            self.conn.mav.command_long_send(self.target[0], self.target[1], command, 0, *p)
+
+    def send(self, fn: Callable[[Any], None]) -> None:
+        with self.send_lock:
+            fn(self.conn.mav)
+
+    def close(self) -> None:
+        self.stop = True
+        self.thread.join(timeout=2.0)
+        if self.conn is not None:
+            self.conn.close()
+
+    # --- queries -----------------------------------------------------------------------------
+
+    def wait(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{self.flavor}: {what} not within {timeout:g} s")
+            time.sleep(0.1)
+
+    def state(self) -> tuple[str, bool] | None:
+        return (self.beats[-1][1], self.beats[-1][2]) if self.beats else None
+
+    def position(self) -> tuple[float, float, float] | None:
+        """Latest (east, north, up) in the local frame."""
+        if not self.samples:
+            return None
+        _, n, e, d, _, _ = self.samples[-1]
+        return e, n, -d
+
+    def wait_settled(self, timeout: float, spread_m: float = 0.3, window_s: float = 3.0) -> None:
+        """Until the position estimate has moved less than ``spread_m`` over ``window_s`` (PX4's
+        wanders by tens of metres while its estimator converges)."""
+        def settled() -> bool:
+            now = time.monotonic()
+            w = [s for s in self.samples if s[0] > now - window_s]
+            if len(w) < 10 or not self.samples or self.samples[0][0] > now - window_s:
+                return False
+            return (max(s[1] for s in w) - min(s[1] for s in w) < spread_m
+                    and max(s[2] for s in w) - min(s[2] for s in w) < spread_m)
+        self.wait(settled, timeout, f"position estimate steady within {spread_m} m")
+
+
+# --- flights --------------------------------------------------------------------------------
+
+@dataclass
+class Flight:
+    """One ``lpmav fly`` run and what the observer saw meanwhile (mission frame)."""
+
+    name: str
+    args: list[str]
+    origin: tuple[float, float]
+    rc: int | None = None
+    out: str = ""
+    lines: list[tuple[float, str]] = field(default_factory=list)
+    t0: float = 0.0
+    t1: float = 0.0
+    track: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, up
+    beats: list[tuple[float, str, bool]] = field(default_factory=list)
+    texts: list[tuple[float, str]] = field(default_factory=list)
+    notes: dict[str, Any] = field(default_factory=dict)
+    dir: Path = Path()
+
+    def line_time(self, needle: str) -> float | None:
+        return next((t for t, s in self.lines if needle in s), None)
+
+    def describe(self) -> str:
+        tail = "\n".join(s for _, s in self.lines[-25:])
+        return f"{self.name}: lpmav exit {self.rc}, files in {self.dir}\n{tail}"
+
+
+def run_fly(procs: Procs, d: Path, name: str, obs: Observer, gains: Path, link: str,
+            origin: tuple[float, float], *args: str, timeout: float = 240.0,
+            during: Callable[[Flight], None] | None = None) -> Flight:
+    """Run ``lpmav fly`` to its end (killed after ``timeout`` s), timestamping its output lines;
+    ``during(flight)`` is called every 0.1 s while it runs (pilot actions, link cuts)."""
+    d.mkdir(parents=True, exist_ok=True)
+    argv = [sys.executable, "-m", "lpmav", "fly", str(gains), "--link", link,
+            f"--origin={origin[0]:.3f},{origin[1]:.3f}", "--log", str(d / f"{name}.mcap"), *args]
+    fl = Flight(name, argv, origin, dir=d)
+    out = d / f"{name}.out"
+    fl.t0 = time.monotonic()
+    p = procs.start(argv, cwd=d, out=out)
+    seen = 0
+    while True:
+        done = p.poll() is not None
+        text = out.read_text(encoding="utf-8", errors="replace")
+        new = text[seen:]
+        cut = new.rfind("\n") + 1 if not done else len(new)
+        now = time.monotonic()
+        for line in new[:cut].splitlines():
+            fl.lines.append((now, line))
+        seen += cut
+        if done:
+            break
+        if now - fl.t0 > timeout:
+            fl.lines.append((now, f"(test: lpmav killed after {timeout:g} s)"))
+            Procs.stop(p)
+            continue
+        if during is not None:
+            during(fl)
+        time.sleep(0.1)
+    fl.t1 = time.monotonic()
+    fl.rc = p.returncode
+    fl.out = out.read_text(encoding="utf-8", errors="replace")
+    ox, oy = origin
+    fl.track = [(t, e - ox, n - oy, -dn) for t, n, e, dn, _, _ in obs.samples
+                if fl.t0 <= t <= fl.t1]
+    with open(d / f"{name}.observed.csv", "w", encoding="utf-8") as f:
+        f.write("t_s,x,y,up\n")  # the autopilot's estimate, mission frame, t from lpmav's start
+        f.writelines(f"{t - fl.t0:.3f},{x:.3f},{y:.3f},{up:.3f}\n" for t, x, y, up in fl.track)
+    fl.beats = [b for b in obs.beats if fl.t0 <= b[0] <= fl.t1]
+    fl.texts = [x for x in obs.texts if fl.t0 <= x[0] <= fl.t1]
+    return fl
+
+
+def origin_for(obs: Observer, start: tuple[float, float]) -> tuple[float, float]:
+    """The ``--origin`` that puts the vehicle's current local position at mission ``start``."""
+    pos = obs.position()
+    assert pos is not None, f"{obs.flavor}: no position estimate"
+    return pos[0] - start[0], pos[1] - start[1]
+
+
+# --- the session: chains of flights, one per SITL instance ----------------------------------
+
+class Flights:
+    """Results by flight name; ``get`` waits for one (the chains run in threads)."""
+
+    def __init__(self) -> None:
+        self.results: dict[str, Flight | BaseException] = {}
+        self.events: dict[str, threading.Event] = {}
+        self.chains: dict[str, list[str]] = {}
+        self.lock = threading.Lock()
+
+    def event(self, name: str) -> threading.Event:
+        with self.lock:
+            return self.events.setdefault(name, threading.Event())
+
+    def put(self, name: str, value: Flight | BaseException) -> None:
+        self.results[name] = value
+        self.event(name).set()
+
+    def fail_rest(self, chain: str, err: BaseException) -> None:
+        for name in self.chains[chain]:
+            if name not in self.results:
+                self.put(name, err)
+
+    def get(self, name: str, timeout: float = 600.0) -> Flight:
+        if not self.event(name).wait(timeout):
+            raise AssertionError(f"flight {name} did not finish within {timeout:g} s")
+        r = self.results[name]
+        if isinstance(r, BaseException):
+            raise AssertionError(f"flight {name} could not run: {r!r}") from r
+        return r
+
+
+@pytest.fixture(scope="session")
+def sitl_session(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Procs, Path, Path]]:
+    why = sitl_missing()
+    if why:
+        pytest.skip(why)
+    root = tmp_path_factory.mktemp("sitl")
+    gains = root / "room.gains.json"
+    r = subprocess.run([sys.executable, "-m", "lpmav", "plan", str(ROOM), "-o", str(gains), "-q"],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    procs = Procs()
+    try:
+        yield procs, root, gains
+    finally:
+        procs.kill_all()
+
+
+Chain = Callable[[Procs, Path, Path, "Flights"], None]
+
+
+def run_chains(procs: Procs, root: Path, gains: Path,
+               chains: dict[str, tuple[list[str], Chain]]) -> Flights:
+    """Start every chain (its flight names, its body) in a thread of its own; each body puts its
+    flights' results, and a chain that raises fails the flights it had not finished."""
+    flights = Flights()
+    for chain, (names, fn) in chains.items():
+        flights.chains[chain] = names
+
+        def body(chain: str = chain, fn: Chain = fn) -> None:
+            try:
+                fn(procs, root / chain, gains, flights)
+            except BaseException as e:  # noqa: BLE001 -- reported by the tests that wait
+                flights.fail_rest(chain, e)
+            else:
+                flights.fail_rest(chain, RuntimeError(f"chain {chain} ended without a result"))
+
+        threading.Thread(target=body, name=f"chain {chain}", daemon=True).start()
+    return flights
+
+
+# --- judging --------------------------------------------------------------------------------
+
+def clearance_fn(mission: Path) -> Callable[[float, float], float]:
+    """Signed distance (m) from a mission-frame point to the nearest wall: negative outside the
+    free space (outside the boundary or inside an obstacle)."""
+    import yaml
+    from shapely.geometry import Point, Polygon
+
+    m = yaml.safe_load(mission.read_text(encoding="utf-8"))["map"]
+    free = Polygon(m["boundary"], [o for o in m.get("obstacles", [])])
+
+    def f(x: float, y: float) -> float:
+        p = Point(x, y)
+        d = free.exterior.distance(p)
+        for ring in free.interiors:
+            d = min(d, ring.distance(p))
+        return d if free.contains(p) else -d
+    return f
+
+
+def airborne(track: list[tuple[float, float, float, float]], min_up: float = 0.5
+             ) -> list[tuple[float, float, float, float]]:
+    return [s for s in track if s[3] > min_up]
+
+
+def arrival(fl: Flight, goal: tuple[float, float]) -> dict[str, float]:
+    """Held error (median distance to the goal over the 1 s before lpmav said "goal reached"),
+    time from first within 1 m to "goal reached", and the whole flight's time."""
+    t_goal = fl.line_time("goal reached")
+    assert t_goal is not None, fl.describe()
+    held = [math.hypot(x - goal[0], y - goal[1]) for t, x, y, _ in fl.track
+            if t_goal - 1.0 <= t <= t_goal]
+    assert held, f"{fl.name}: no position samples before goal reached"
+    held.sort()
+    first_1m = next((t for t, x, y, up in fl.track
+                     if up > 0.5 and math.hypot(x - goal[0], y - goal[1]) < 1.0), None)
+    assert first_1m is not None, fl.describe()
+    return {"held_m": held[len(held) // 2], "held_max_m": held[-1],
+            "within_1m_to_goal_s": t_goal - first_1m, "goal_s": t_goal - fl.t0,
+            "flight_s": fl.t1 - fl.t0}
+
+
+def setpoint_rate(fl: Flight) -> float | None:
+    """lpmav's own count of ticks and rate from its ``loop:`` line (ticks / seconds flown)."""
+    import re
+    m = re.search(r"loop: (\d+) ticks at ([\d.]+) Hz", fl.out)
+    return float(m.group(2)) if m else None
+
+
+def record(root: Path, line: str) -> None:
+    """Append a measured figure to the session's ``figures.txt`` (and print it: ``pytest -s``)."""
+    with open(root / "figures.txt", "a", encoding="utf-8") as f:
+        f.write(line + "\n")
+    print(line)
