@@ -11,6 +11,7 @@ import signal
 import sys
 import traceback
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from types import FrameType
 from typing import NoReturn
@@ -19,6 +20,7 @@ from . import fixes as fx
 from .faults import Faults, Hide, Outlier, PilotSwitch, Reboot, Window
 from .flavor import FLAVORS
 from .link import Link, LinkError, LinkFaults, check_address, read_key
+from .motion import PRESETS, Motion
 from .runner import Config, Mock
 from .world import World, WorldError, cell_of, centroid, load_world
 
@@ -110,6 +112,20 @@ def _add_fix_options(p: argparse.ArgumentParser) -> None:
 
 
 def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=tuple(PRESETS), default="ideal",
+                   help="how the vehicle and its estimator move: ideal (default: velocity "
+                        "time constant 0.2 s, no error), ardupilot (ArduCopter SITL-like: 0.7 s, "
+                        "small tracking error, estimate drift 0.24 m per 10 s) or px4sih (PX4 "
+                        "SIH-like: 1.6 s, larger error, drift ~1.7 m per 10 s)")
+    p.add_argument("--tau", type=_positive, metavar="S",
+                   help="horizontal velocity time constant, s (default: the preset's)")
+    p.add_argument("--track-bias", type=_nonnegative, metavar="M_S",
+                   help="velocity tracking bias, m/s in a seeded direction (default: preset's)")
+    p.add_argument("--track-noise", type=_nonnegative, metavar="M_S",
+                   help="velocity tracking noise, m/s standard deviation (default: preset's)")
+    p.add_argument("--drift", type=_nonnegative, metavar="M",
+                   help="position estimate error, m standard deviation per axis, correlated "
+                        "over 30 s (default: the preset's); the truth CSV stays the true state")
     p.add_argument("--ready-after", type=_nonnegative, default=4.0, metavar="S",
                    help="estimator ready (arming allowed) S s of vehicle time after start "
                         "(default 4)")
@@ -198,7 +214,7 @@ def _run(world: World, config: Config, link: Link, start: tuple[float, float], *
     signal.signal(signal.SIGTERM, on_signal)
     sys.stderr.write(f"sitl_mock: {config.flavor} sysid {config.sysid} on {config.link}, world "
                      f"{world.name}, start {start[0]:.2f},{start[1]:.2f}, speedup "
-                     f"{config.speedup:g}\n")
+                     f"{config.speedup:g}, motion {config.motion.name}\n")
     try:
         Mock(world, config, link).run(lambda: bool(stop))
     except OSError as e:
@@ -210,6 +226,14 @@ def _run(world: World, config: Config, link: Link, start: tuple[float, float], *
         sys.stderr.write(f"error: internal error: {type(e).__name__}: {e}\n")
         return 1
     return 0
+
+
+def _motion(args: argparse.Namespace) -> Motion:
+    m = PRESETS[args.preset]
+    changes = {k: v for k, v in (("tau_s", args.tau), ("bias_m_s", args.track_bias),
+                                 ("noise_m_s", args.track_noise), ("drift_m", args.drift))
+               if v is not None}
+    return replace(m, name=f"{m.name}, modified", **changes) if changes else m
 
 
 def _config(args: argparse.Namespace, start: tuple[float, float]) -> Config:
@@ -228,7 +252,7 @@ def _config(args: argparse.Namespace, start: tuple[float, float]) -> Config:
                                outlier=args.outlier),
                   truth=args.truth, seed=args.seed, sysid=args.sysid,
                   ready_after_s=args.ready_after, duration_wall_s=args.duration,
-                  fix_compid=args.fix_compid)
+                  fix_compid=args.fix_compid, motion=_motion(args))
 
 
 def _start(world: World, given: tuple[float, float] | None, source: str) -> tuple[float, float]:

@@ -25,6 +25,7 @@ from .autopilot import Autopilot
 from .faults import FaultClock, Faults
 from .flavor import FLAVORS
 from .link import Link, LinkFaults
+from .motion import PRESETS, Disturbance, Motion
 from .truth import TruthWriter, row
 from .vehicle import IDLE, Limits, State, step
 from .world import World, cell_of, centroid, contains
@@ -56,13 +57,15 @@ class Config:
     ready_after_s: float = 4.0
     duration_wall_s: float | None = None
     fix_compid: int | None = None  # LANDING_TARGET from this component (None: the autopilot)
+    motion: Motion = PRESETS["ideal"]  # tracking time constant and errors, estimate drift
 
 
-def limits_for(world: World) -> Limits:
+def limits_for(world: World, motion: Motion = PRESETS["ideal"]) -> Limits:
     """Airframe limits: the world's max_accel (else 2.5 m/s^2) and order; top speed at least
-    5 m/s, so the vehicle flies what it is told rather than what the mission promises."""
+    5 m/s, so the vehicle flies what it is told rather than what the mission promises; the
+    velocity time constant of ``motion``."""
     return Limits(order=world.order, max_accel=world.max_accel or 2.5,
-                  max_speed=max(5.0, 2.0 * world.max_speed))
+                  max_speed=max(5.0, 2.0 * world.max_speed), tau_s=motion.tau_s)
 
 
 class Mock:
@@ -76,7 +79,8 @@ class Mock:
         self.booting_until: float | None = None  # a reboot in progress: silent until then
         self.fault_clock = FaultClock(config.hooks)
         self._outlier_rng = random.Random(None if config.seed is None else config.seed + 2203)
-        self.limits = limits_for(world)
+        self.limits = limits_for(world, config.motion)
+        self.disturbance = Disturbance(config.motion, config.seed)
         self.camera = fx.Camera(world, config.fix, seed=config.seed)
         self.state = State(east=start[0], north=start[1], yaw_rad=math.radians(config.yaw_deg))
         self.truth = TruthWriter(config.truth, clock=clock) if config.truth else None
@@ -113,7 +117,7 @@ class Mock:
         self.link.cut = self.fault_clock.link_cut(self.state.t)
         for msg in self.link.receive(now):
             if self.booting_until is None:  # a booting autopilot hears nothing
-                self._send_all(self.autopilot.handle(msg, self.state), now)
+                self._send_all(self.autopilot.handle(msg, self._estimate()), now)
         steps = 0
         while self.state.t + self.dt <= vehicle_t + 1e-9 and steps < _MAX_CATCH_UP:
             self._physics_step(now)
@@ -127,9 +131,11 @@ class Mock:
             self.camera.update(self.state)
         else:
             self._send_all(self._pilot(), now)
-            target, out = self.autopilot.tick(self.state)
+            target, out = self.autopilot.tick(self._estimate())
             self._send_all(out, now)
+            target = self.disturbance.to_truth(target, self.state)
             self.state = step(self.state, target, self.limits, self.dt)
+            self.disturbance.advance(self.dt)
             self.fault_clock.update(self.state.t,
                                     airborne=self.autopilot.armed and not self.state.on_ground)
             fixes = self.camera.update(self.state)  # measured even in a blackout: same draws
@@ -151,7 +157,8 @@ class Mock:
             return False
         if self.state.t + 1e-9 < self.booting_until:
             return True
-        self.autopilot = self._boot((self.state.east, self.state.north), self.state.t)
+        est = self._estimate()
+        self.autopilot = self._boot((est.east, est.north), self.state.t)
         self.booting_until = None
         return False
 
@@ -168,10 +175,14 @@ class Mock:
             self.link.send(fx.landing_target(f, boot_t=boot_t), now,
                            component=self.config.fix_compid)
 
+    def _estimate(self) -> State:
+        """The state as the autopilot believes it (the truth plus its estimate error)."""
+        return self.disturbance.estimate(self.state)
+
     def _pilot(self) -> list[Any]:
         name = self.fault_clock.pilot_switch(self.state.t)
         mode = self.autopilot.find_mode(name) if name is not None else None
-        return [] if mode is None else self.autopilot.pilot_switch(mode, self.state)
+        return [] if mode is None else self.autopilot.pilot_switch(mode, self._estimate())
 
     def _locate(self) -> int | None:
         point = (self.state.east, self.state.north)

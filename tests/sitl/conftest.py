@@ -308,6 +308,9 @@ def run_fly(procs: Procs, d: Path, name: str, obs: Observer, gains: Path, link: 
         f.write("t_s,x,y,up\n")  # the autopilot's estimate, mission frame, t from lpmav's start
         f.writelines(f"{t - fl.t0:.3f},{x:.3f},{y:.3f},{up:.3f}\n" for t, x, y, up in fl.track)
     fl.beats = [b for b in obs.beats if fl.t0 <= b[0] <= fl.t1]
+    with open(d / f"{name}.heartbeats.csv", "w", encoding="utf-8") as f:
+        f.write("t_s,mode,armed\n")
+        f.writelines(f"{t - fl.t0:.3f},{m},{int(a)}\n" for t, m, a in fl.beats)
     fl.texts = [x for x in obs.texts if fl.t0 <= x[0] <= fl.t1]
     return fl
 

@@ -47,7 +47,8 @@ FLAVOR = {"ap-relay": "ardupilot", "ap-camera-noarm": "ardupilot", "ap-signing":
           "px4-relay": "px4", "px4-camera-noarm": "px4"}
 TOOLS = REPO / "tools"
 PY = sys.executable
-CMD = {"guided_ap": (1.0, 4.0), "althold_ap": (1.0, 2.0), "offboard_px4": (1.0, 6.0)}
+CMD = {"guided_ap": (1.0, 4.0), "althold_ap": (1.0, 2.0), "land_ap": (1.0, 9.0),
+       "offboard_px4": (1.0, 6.0), "land_px4": (1.0, 4.0, 6.0)}
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_TAKEOFF = 176, 400, 22
 
 
@@ -59,6 +60,21 @@ def _tool(procs: Procs, d: Path, name: str, *args: str) -> Any:
 def _stop_tool(p: Any, d: Path, name: str) -> str:
     Procs.stop(p)
     return (d / f"{name}.out").read_text(encoding="utf-8", errors="replace").strip()
+
+
+def _landed(obs: Observer, timeout: float = 90.0) -> None:
+    """Wait until the vehicle is disarmed; if a flight left it in the air for 10 s, land it (as a
+    pilot would) so the chain's next flight can start."""
+    start = time.monotonic()
+    while obs.state() is None or obs.state()[1]:
+        now = time.monotonic()
+        if now > start + timeout:
+            raise AssertionError(f"{obs.flavor}: still armed {timeout:g} s after the flight")
+        st = obs.state()
+        if st is not None and st[0] != "LAND" and now > start + 10:
+            land = CMD["land_ap"] if obs.flavor == "ardupilot" else CMD["land_px4"]
+            obs.command(MAV_CMD_DO_SET_MODE, *land)
+        time.sleep(1.0)
 
 
 def _cutter(obs: Observer, relay: Any, min_travel_m: float = 2.0) -> Any:
@@ -97,8 +113,7 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
         fl.notes["relay"] = _stop_tool(relay, d, "lossy_relay")
         flights.put("ap-relay", fl)
 
-        obs.wait(lambda: obs.state() is not None and not obs.state()[1], 60,
-                 "disarmed after landing")
+        _landed(obs)
         origin = origin_for(obs, START)
         camera = _tool(procs, d, "fix_sender", str(gains), "--position", "tcp:127.0.0.1:5803",
                        "--to", f"udpout:127.0.0.1:{relay_port}",
@@ -180,8 +195,7 @@ def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
         th.join(timeout=2)
         fl.notes["attacks"] = dict(sent)
         # the control: the same request on SERIAL0 (accepted unsigned) does change the mode
-        obs.wait(lambda: obs.state() is not None and not obs.state()[1], 60,
-                 "disarmed after landing")
+        _landed(obs)
         t = time.monotonic()
         obs.command(MAV_CMD_DO_SET_MODE, *CMD["althold_ap"])
         try:
@@ -301,7 +315,8 @@ def test_flight_reaches_goal_inside_the_free_space(flights: Flights, root: Path,
         f"{name}: {min_clear:.2f} m from a wall at ({worst[1]:.2f}, {worst[2]:.2f}) in the mission "
         f"frame, inside the {CLEARANCE} m band\n{fl.describe()}")
     modes = [m for _, m, _ in fl.beats]
-    assert "LAND" in modes, f"the autopilot never reported LAND: {sorted(set(modes))}"
+    changes = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+    assert "LAND" in modes, f"the autopilot never reported LAND: {changes}"
 
 
 @pytest.mark.parametrize("name", list(FLAVOR))
