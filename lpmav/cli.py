@@ -9,10 +9,13 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from . import __version__
-from .errors import LpmavError, PlanInfeasible, UsageError
+from .errors import GainsError, LpmavError, PlanInfeasible, UsageError
+
+if TYPE_CHECKING:
+    from .gains import GainTable
 
 log = logging.getLogger("lpmav")
 
@@ -149,7 +152,8 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     help="pymavlink connection: udp:127.0.0.1:14550 (listen), udpout:HOST:PORT, "
                     "tcp:HOST:PORT, /dev/ttyACM0,57600")
     sp.add_argument("--log", type=Path, metavar="FLIGHT.mcap",
-                    help="flight log (default: flight-TIME.mcap in the current directory)")
+                    help="flight log (default: lpmav-YYYYMMDD-HHMMSS.mcap, UTC, in the current "
+                    "directory)")
     sp.add_argument("--no-log", action="store_true", help="do not record the flight")
     sp.add_argument("--fixes", choices=("mavlink", "pose"), default="mavlink",
                     help="mavlink: LANDING_TARGET fixes (default); pose: from LOCAL_POSITION_NED "
@@ -189,6 +193,17 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     help="seconds to keep retrying a refused arm (default 60)")
     sp.add_argument("--lost-timeout", type=_positive, default=3.0, metavar="S",
                     help="hover this long on stale or lost fixes, then abort (default 3)")
+    sp.add_argument("--link-timeout", type=_positive, default=3.0, metavar="S",
+                    help="abort when nothing at all comes from the autopilot for this long "
+                    "(default 3 s; any message counts, not only heartbeats)")
+    sp.add_argument("--on-stall", choices=("hold", "land", "continue"), default="hold",
+                    help="when the vehicle stays in a cell well past its certified exit time: "
+                    "hover, then abort after --stall-patience (default); land; or only warn")
+    sp.add_argument("--stall-patience", type=_positive, default=10.0, metavar="S",
+                    help="--on-stall hold: hover this long, then abort (default 10)")
+    sp.add_argument("--no-approach", action="store_true",
+                    help="no final approach: the certified field alone flies to the goal "
+                    "(default: a position target at the goal within ~1.5 m of it)")
     sp.set_defaults(func=cmd_fly)
 
 
@@ -437,12 +452,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
 # --- fly --------------------------------------------------------------------------------------
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    from . import gains
     from .fixgate import GateOptions
     from .fly import Flight, FlyOptions
-    from .link import Link, key_file_exposed, read_signing_key
+    from .link import Link, check_url, key_file_exposed, read_signing_key
 
-    table = gains.load(args.gains)
+    check_url(args.link)
+    table = _load_gains(args.gains)
     key = read_signing_key(args.signing_key) if args.signing_key is not None else None
     if key is not None and key_file_exposed(args.signing_key):
         print(f"warning: --signing-key {args.signing_key}: other users may read it; chmod 600 it",
@@ -452,7 +467,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
                          origin=args.origin, sysid=args.sysid, compid=args.compid,
                          fix_source=args.fix_source, gate=GateOptions(jump_m=args.fix_gate),
                          connect_timeout_s=args.connect_timeout, fix_max_age_s=args.fix_timeout,
-                         arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout)
+                         arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout,
+                         link_timeout_s=args.link_timeout, on_stall=args.on_stall,
+                         stall_patience_s=args.stall_patience, approach=not args.no_approach)
     recorder = None
     log_path = None
     if not args.no_log:
@@ -493,6 +510,28 @@ def cmd_fly(args: argparse.Namespace) -> int:
     print(f"{'done' if outcome.status == 0 else 'aborted'}: {outcome.reason} "
           f"({flight.sent_setpoints} setpoints){where}")
     return outcome.status
+
+
+def _load_gains(path: Path) -> GainTable:
+    """The gain table; a mission file given instead gets told to be planned first."""
+    from . import gains
+    try:
+        return gains.load(path)
+    except GainsError:
+        if _looks_like_mission(path):
+            raise UsageError(f"{path}: this is a mission, not a gain table: run "
+                             f"'lpmav plan {path}' first and fly the .gains.json it writes") \
+                from None
+        raise
+
+
+def _looks_like_mission(path: Path) -> bool:
+    import yaml
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False
+    return isinstance(data, dict) and "lpmav" in data and ("map" in data or "objective" in data)
 
 
 def _interrupt(signum: int, frame: object) -> None:

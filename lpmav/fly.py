@@ -28,10 +28,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from . import frames
 from .control import Command, Controller
+from .approach import FinalApproach
 from .fixgate import FixGate, GateOptions
 from .gains import GainTable, GoalExit, GoalObjective, PatrolObjective
 from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mode_name
 from .loopstats import LoopStats
+from .monitor import CertificateMonitor, Check
+from .watchdog import StallWatch
 
 Say = Callable[[str], None]
 
@@ -52,7 +55,7 @@ class FlyOptions:
     fix_source: tuple[int, int] | None = None  # (system, component); None: the autopilot
     gate: GateOptions = GateOptions()
     connect_timeout_s: float = 30.0
-    heartbeat_timeout_s: float = 3.0
+    link_timeout_s: float = 3.0  # nothing at all from the autopilot this long: the link is lost
     fix_max_age_s: float = 0.3
     lost_abort_s: float = 3.0
     arm_timeout_s: float = 60.0
@@ -63,6 +66,9 @@ class FlyOptions:
     land_timeout_s: float = 60.0
     start_attempts: int = 10  # mode and takeoff requests before giving up (a lossy link)
     reject_report_s: float = 10.0
+    approach: bool = True  # the final approach near the goal (lpmav.approach)
+    on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.watchdog
+    stall_patience_s: float = 10.0  # hold after a stall this long, then abort
 
 
 #: The loop's phase lock: ticks drift toward PHASE_LAG_S after the newest fix's arrival, by at
@@ -75,6 +81,8 @@ PHASE_GAIN = 0.3
 #: When the fixes have come every period and this period's are late, the tick waits this long
 #: for them (a jitter the setpoint period can afford) rather than use the previous period's.
 FIX_WAIT_S = 0.0015
+#: The final approach's position target is smoothed over this time constant (s): fix noise.
+TARGET_SMOOTHING_S = 0.3
 #: Arm-and-takeoff rounds on ArduPilot when it disarms on the ground (DISARM_DELAY) before a
 #: takeoff command gets through a lossy link.
 TAKEOFF_ROUNDS = 3
@@ -87,6 +95,8 @@ MAX_SPEED_M_S = 100.0
 LOOP_WINDOW_S = 10.0
 #: Time since boot that goes back by more than this (ms) is an autopilot reboot, not reordering.
 REBOOT_BACKSTEP_MS = 1000
+#: Mode requests to a silent autopilot (nothing heard for the link timeout) before giving up.
+SILENT_ATTEMPTS = 2
 #: Why a LANDING_TARGET from anyone but the fix source (the autopilot, or --fix-source) is refused.
 FIX_NOT_FROM_SOURCE = "fix not from the fix source (see --fix-source)"
 
@@ -122,7 +132,10 @@ class Recorder(Protocol):
               ages_s: Mapping[int, float], /) -> None: ...
     def control(self, t_ns: int, fixes: Mapping[int, tuple[float, float]],
                 velocity: tuple[float, float] | None, cmd: Command,
-                sent: tuple[float, float, float] | None, /) -> None: ...
+                sent: tuple[float, float, float] | None, /, *,
+                target: tuple[float, float, float] | None = None) -> None: ...
+    def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
+                landmarks: int, /) -> None: ...
     def state(self, t_ns: int, position_enu: Sequence[float], velocity_enu: Sequence[float],
               attitude_rpy: Sequence[float], mode: str, armed: bool, /) -> None: ...
     def event(self, t_ns: int, kind: str, text: str,
@@ -148,6 +161,7 @@ class Telemetry:
     mode: str = "?"
     armed: bool = False
     heartbeat_t: float = -math.inf
+    alive_t: float = -math.inf  # when anything from the autopilot last arrived
     heartbeats: int = 0
     position_ned: tuple[float, float, float] | None = None
     velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -161,6 +175,7 @@ class Telemetry:
     texts: list[str] = field(default_factory=list)  # the newest 20 STATUSTEXTs
     text_count: int = 0  # STATUSTEXTs received in all
     params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
+    sensors: tuple[int, int] | None = None  # SYS_STATUS (enabled, health) bits
 
     @property
     def altitude_m(self) -> float | None:
@@ -200,6 +215,11 @@ class Flight:
         self._rejects: dict[str, int] = {}  # reason -> refused since the last report
         self._rejects_reported = -math.inf
         link.on_reject = self._rejected
+        self.approach = FinalApproach(table) if options.approach else None
+        self._target_ned: tuple[float, float] | None = None  # the approach's filtered target
+        self.stalls = StallWatch(table)
+        self.monitor = CertificateMonitor(table)
+        self.worst_residual: Check | None = None
 
     # --- running ----------------------------------------------------------------------------
 
@@ -338,7 +358,12 @@ class Flight:
         self._climb()
 
     def _arm(self) -> None:
+        """Arm, retrying a refusal until ``arm_timeout_s``. The reason quoted is what the
+        autopilot said with the refusal (a STATUSTEXT; PX4 sends none on an offboard link, so
+        then the sensors its SYS_STATUS reports unhealthy); a line is printed when the refusal
+        or its reason changes, not for every retry."""
         deadline = self.clock() + self.o.arm_timeout_s
+        started, refusals, last_line = self.clock(), 0, ""
         while not self.tm.armed:
             texts_before = self.tm.text_count
             result = self._command_ack(mav.MAV_CMD_COMPONENT_ARM_DISARM, self.link.arm,
@@ -348,28 +373,63 @@ class Flight:
                 if self.tm.armed:
                     break
             # the autopilot's reason is a STATUSTEXT sent with the refusal, not an older one
-            why = self.tm.texts[-1] if self.tm.text_count > texts_before else "no reason given"
+            why = self._texts_since(texts_before) or self._unhealthy() or "no reason given"
             if result not in (mav.MAV_RESULT_TEMPORARILY_REJECTED, mav.MAV_RESULT_DENIED,
                               mav.MAV_RESULT_FAILED, None, mav.MAV_RESULT_ACCEPTED):
                 raise Aborted(f"arming refused ({_result(result)}): {why}", recover=False)
+            refusals += 1
             if self.clock() > deadline:
-                raise Aborted(f"arming refused for {self.o.arm_timeout_s:g} s: {why}",
-                              recover=False)
-            self.say(f"arming refused ({_result(result)}: {why}); retrying")
+                raise Aborted(f"arming refused {refusals} times in {self.o.arm_timeout_s:g} s "
+                              f"({_result(result)}): {why}", recover=False)
+            line = f"arming refused ({_result(result)}: {why})"
+            if line != last_line:
+                self._event("arming", f"{line}; retrying every second", "warning")
+                last_line = line
             self._pump(1.0)
-        self._event("armed", "vehicle armed")
+        if refusals:
+            self._event("armed", f"vehicle armed after {refusals} refusals "
+                        f"({self.clock() - started:.0f} s)")
+        else:
+            self._event("armed", "vehicle armed")
+
+    def _unhealthy(self) -> str:
+        """The sensors the autopilot's SYS_STATUS says are enabled but not healthy."""
+        if self.tm.sensors is None:
+            return ""
+        enabled, health = self.tm.sensors
+        bad = [name for bit, name in _SENSORS.items() if enabled & bit and not health & bit
+               and name != "rc receiver"]  # flying without RC is allowed (COM_RC_IN_MODE)
+        return f"it reports unhealthy: {', '.join(bad)}" if bad else ""
 
     def _request_mode(self, name: str, attempts: int = 5) -> None:
+        """Ask for a mode until the heartbeat shows it; the reason of a failure is only what
+        the autopilot said while we asked (an older STATUSTEXT is about something else). Each
+        retry is said; a silent autopilot is given up after SILENT_ATTEMPTS tries."""
         assert self.tm.flavor is not None
         flavor = self.tm.flavor
-        for _ in range(attempts):
+        texts_before = self.tm.text_count
+        result: int | None = None
+        for attempt in range(1, attempts + 1):
             if self.tm.mode == name:
                 break
-            self._command_ack(mav.MAV_CMD_DO_SET_MODE, lambda: self.link.set_mode(flavor, name),
-                              accept_failure=True)
+            if attempt > 1:
+                silent = self.clock() - self.tm.alive_t
+                if silent > self.o.link_timeout_s and attempt > SILENT_ATTEMPTS:
+                    break
+                self.say(f"asking for {name} again ({attempt}/{attempts}): "
+                         f"{_result(result)}" + (f", nothing heard for {silent:.0f} s"
+                                                 if silent > self.o.link_timeout_s else ""))
+            result = self._command_ack(mav.MAV_CMD_DO_SET_MODE,
+                                       lambda: self.link.set_mode(flavor, name),
+                                       accept_failure=True)
             self._pump_until(lambda: self.tm.mode == name, 1.5)
         if self.tm.mode != name:
-            why = self.tm.texts[-1] if self.tm.texts else "no reason given"
+            said = self.tm.text_count - texts_before
+            why = "; ".join(self.tm.texts[-min(said, 3):]) if said > 0 else (
+                f"{_result(result)}, no reason given")
+            if self.clock() - self.tm.alive_t > self.o.link_timeout_s:
+                why = f"nothing heard from the autopilot for " \
+                      f"{self.clock() - self.tm.alive_t:.0f} s"
             raise Aborted(f"the autopilot did not enter {name}: {why}", recover=self.flying)
         self._event("mode", f"mode {name}")
 
@@ -397,6 +457,8 @@ class Flight:
         self.streaming = False  # from here every setpoint is the loop's own
         last_tick = -math.inf
         locked = False  # the ticks' phase follows the fixes' (see _phase_step)
+        stalled_at: float | None = None  # when the watchdog stopped the vehicle (on_stall hold)
+        stall_text = ""
         while True:
             self._pump_to(next_t, stream=False)
             if last_tick - self._fix_rx < period and self._fix_rx <= last_tick:
@@ -420,9 +482,23 @@ class Flight:
             else:
                 cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
             ok = cmd.status in ("ok", "goal") and not blind
-            sent = self._send_command(cmd) if ok else self._send_hover()
+            check = self._monitor(cmd, fixes) if ok and self.o.fixes == "mavlink" else None
+            target = None
+            if ok and stalled_at is None:
+                target = self._approach(cmd, fixes)
+                sent = self._send_target(*target) if target is not None else \
+                    self._send_command(cmd)
+            else:
+                sent = self._send_hover()
             if not blind:  # the log's control steps are Controller.step calls (replay --check)
-                self._record(now, fixes, ages, velocity, cmd, sent)
+                self._record(now, fixes, ages, velocity, cmd, sent,
+                             target[0] if target is not None else None, check)
+            stall = self.stalls.update(now, cmd.cell if ok else None)
+            if stall is not None:
+                stall_text = stall.text
+                stalled_at = self._stalled(stall_text, now)
+            if stalled_at is not None and now - stalled_at > self.o.stall_patience_s:
+                raise Aborted(f"{stall_text}: held {self.o.stall_patience_s:g} s, abort")
             if (window := self.loop.tick(now, now - due, self.clock() - now)) is not None \
                     and self.rec is not None:
                 self.rec.event(time.time_ns(), "loop", window)
@@ -451,6 +527,64 @@ class Flight:
             if goal.update(now, self._goal_fix(cmd, fixes) if ok else None, speed):
                 return "goal reached"
             self._show(cmd, ages, speed)
+
+    def _approach(self, cmd: Command, fixes: dict[int, tuple[float, float]]
+                  ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+        """The final approach's setpoint this tick, as (position, velocity) in local NED, or
+        None when the certified field flies (see lpmav.approach)."""
+        if self.approach is None or self.tm.position_ned is None or self.table.order != 1:
+            return None
+        was = self.approach.active
+        sp = self.approach.step(cmd.cell, self._goal_fix(cmd, fixes), self.period_s)
+        if sp is None:
+            if was:
+                self._event("approach", "final approach ended: the certified field flies")
+            self._target_ned = None
+            return None
+        n, e, _ = self.tm.position_ned
+        dn, de = frames.mission_velocity_to_ned(sp.target_rel, self.o.origin)
+        new = (n + dn, e + de)
+        if self._target_ned is None:
+            self._event("approach", f"final approach: position target at the goal, "
+                        f"{math.hypot(*sp.target_rel) + sp.reference_m:.2f} m away")
+            self._target_ned = new
+        else:  # smooth the fix noise out of the target (the target itself hardly moves)
+            a = min(1.0, self.period_s / TARGET_SMOOTHING_S)
+            t = self._target_ned
+            self._target_ned = (t[0] + a * (new[0] - t[0]), t[1] + a * (new[1] - t[1]))
+        vn, ve = frames.mission_velocity_to_ned(sp.velocity, self.o.origin)
+        return ((self._target_ned[0], self._target_ned[1], -self.altitude_m), (vn, ve, 0.0))
+
+    def _send_target(self, p_ned: tuple[float, float, float],
+                     v_ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        self.link.position_setpoint(self._boot_ms(), p_ned, v_ned)
+        self.sent_setpoints += 1
+        self._last_stream = self.clock()
+        return v_ned
+
+    def _monitor(self, cmd: Command, fixes: dict[int, tuple[float, float]]) -> Check | None:
+        """The certificate monitor's check this tick; warns once per cell over its margin."""
+        check = self.monitor.check(cmd.cell, fixes)
+        if check is not None and (self.worst_residual is None
+                                  or check.residual_m > self.worst_residual.residual_m):
+            self.worst_residual = check
+        if self.monitor.first_excess(check):
+            assert check is not None
+            self._event("monitor", f"cell {check.cell}: the landmarks are {check.residual_m:.2f} m "
+                        f"from the table's layout (best rigid fit of {check.landmarks}), beyond "
+                        f"its certified margin {check.margin_m:.2f} m: the certificate does not "
+                        "cover this world", "warning")
+        return check
+
+    def _stalled(self, text: str, now: float) -> float | None:
+        """The watchdog fired: say so and act per --on-stall; returns when holding began."""
+        action = self.o.on_stall
+        if action == "land":
+            raise Aborted(f"{text}: landing", recover=True)
+        what = {"hold": f"holding; abort in {self.o.stall_patience_s:g} s",
+                "continue": "continuing (--on-stall continue)"}[action]
+        self._event("stall", f"{text}: {what}", "warning")
+        return now if action == "hold" else None
 
     def _goal_fix(self, cmd: Command, fixes: dict[int, tuple[float, float]]
                   ) -> tuple[float, float] | None:
@@ -527,8 +661,9 @@ class Flight:
         if self.tm.rebooted is not None:
             raise Aborted(f"the autopilot rebooted ({self.tm.rebooted}): abort; not commanding "
                           "it any more", recover=False)
-        if now - self.tm.heartbeat_t > self.o.heartbeat_timeout_s:
-            raise Aborted(f"heartbeat lost for {now - self.tm.heartbeat_t:.1f} s: abort")
+        if now - self.tm.alive_t > self.o.link_timeout_s:
+            raise Aborted(f"link lost: nothing from the autopilot for "
+                          f"{now - self.tm.alive_t:.1f} s: abort")
         want = guided_mode(self.tm.flavor)
         if self.flying and not self.tm.armed:  # before the mode: a reboot also changes the mode
             raise Aborted(f"the vehicle disarmed unexpectedly (mode {self.tm.mode})",
@@ -564,7 +699,7 @@ class Flight:
             if land if land is not None else self.o.on_abort == "land":
                 self._land()
         except Aborted as e:
-            self.say(f"warning: recovery incomplete: {e.reason}")
+            self._event("recovery", f"recovery incomplete: {e.reason}", "warning")
 
     def _land(self) -> None:
         self.airborne = False  # landing is now expected
@@ -612,11 +747,12 @@ class Flight:
                      accept_failure: bool = False, timeout_s: float = 1.5) -> int | None:
         """Send a command and wait for its COMMAND_ACK; returns the result (None: no ack)."""
         self.tm.acks.pop(command, None)
+        texts_before = self.tm.text_count
         send()
         self._pump_until(lambda: command in self.tm.acks, timeout_s)
         result = self.tm.acks.get(command, (None, 0.0))[0]
         if result not in (None, mav.MAV_RESULT_ACCEPTED) and not accept_failure:
-            why = self.tm.texts[-1] if self.tm.texts else ""
+            why = self._texts_since(texts_before)
             raise Aborted(f"command {_command(command)} refused ({_result(result)}) {why}".strip(),
                           recover=self.flying)
         return result
@@ -627,6 +763,7 @@ class Flight:
         the command or its COMMAND_ACK may be lost (MAVSDK likewise retries after 0.5 s). A
         refused first try raises; a refused retry only if the effect does not show, since an
         earlier try may have been obeyed (ArduPilot refuses a second takeoff once climbing)."""
+        texts_before = self.tm.text_count
         for attempt in range(attempts):
             result = self._command_ack(command, send, accept_failure=attempt > 0,
                                        timeout_s=timeout_s)
@@ -636,9 +773,14 @@ class Flight:
                 self._pump_until(done, 1.0)
                 if done():
                     return
-                why = self.tm.texts[-1] if self.tm.texts else ""
+                why = self._texts_since(texts_before)
                 raise Aborted(f"command {_command(command)} refused ({_result(result)}) "
                               f"{why}".strip(), recover=self.flying)
+
+    def _texts_since(self, count: int, most: int = 3) -> str:
+        """The STATUSTEXTs received since the count was ``count`` (the newest ``most``)."""
+        said = min(self.tm.text_count - count, most, len(self.tm.texts))
+        return "; ".join(self.tm.texts[-said:]) if said > 0 else ""
 
     def _disarmed_on_ground(self) -> bool:
         return not self.tm.armed and not self._climbing()
@@ -667,6 +809,8 @@ class Flight:
                     self.link.reject("heartbeat of an autopilot other than --sysid/--compid")
                 return
         if kind == "LANDING_TARGET":
+            if (src, comp) == (self.tm.sysid, self.tm.compid):
+                self.tm.alive_t = now
             if (src, comp) == self.fix_source:
                 self._fix(msg, now)
             else:
@@ -675,6 +819,7 @@ class Flight:
         if src != self.tm.sysid or comp != self.tm.compid:
             self.link.reject("from another system or component")
             return
+        self.tm.alive_t = now  # the link lives on any message: HEARTBEATs come only at 1 Hz
         if kind == "HEARTBEAT":
             if flavor_of(msg) == self.tm.flavor:
                 self._heartbeat(msg, now)
@@ -692,6 +837,9 @@ class Flight:
                 self.link.reject("non-finite ATTITUDE")
             elif self._newer(msg, kind):
                 self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
+        elif kind == "SYS_STATUS":
+            self.tm.sensors = (msg.onboard_control_sensors_enabled,
+                               msg.onboard_control_sensors_health)
         elif kind == "EXTENDED_SYS_STATE":
             self.tm.landed_state, self.tm.landed_state_t = msg.landed_state, now
         elif kind == "COMMAND_ACK":
@@ -808,12 +956,16 @@ class Flight:
 
     def _record(self, now: float, fixes: dict[int, tuple[float, float]], ages: dict[int, float],
                 velocity: tuple[float, float] | None, cmd: Command,
-                sent: tuple[float, float, float]) -> None:
+                sent: tuple[float, float, float], target: tuple[float, float, float] | None,
+                check: Check | None) -> None:
         if self.rec is None:
             return
         t = time.time_ns()
         self.rec.fixes(t, fixes, ages)
-        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent)
+        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent,
+                         target=target)
+        if check is not None:
+            self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks)
 
     def _record_state(self, now: float) -> None:
         if self.rec is None or self.tm.position_ned is None:
@@ -903,6 +1055,13 @@ class _LapCounter:
         self.steps += counted
         self.last = cell
         return counted and self.steps % self.n == 0
+
+
+#: SYS_STATUS sensor bits, named for the operator.
+_SENSORS = {bit: entry.name.replace("MAV_SYS_STATUS_", "").replace("SENSOR_", "").lower()
+            .replace("_", " ")
+            for bit, entry in mav.enums["MAV_SYS_STATUS_SENSOR"].items()
+            if bit and bit & (bit - 1) == 0 and "ENUM_END" not in entry.name}
 
 
 def _result(result: int | None) -> str:

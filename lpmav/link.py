@@ -52,6 +52,8 @@ PX4_MODE_IDS = {"OFFBOARD": (6, 0), "HOLD": (4, 3), "LAND": (4, 6), "POSCTL": (3
 #: yaw, yaw rate) -- 3527 as ArduPilot and PX4 document; with acceleration: 3079.
 MASK_VELOCITY = 3527
 MASK_VELOCITY_ACCEL = 3079
+#: Position and velocity (feed-forward), no acceleration, yaw or yaw rate: the final approach.
+MASK_POSITION_VELOCITY = 3520
 
 
 def flavor_of(heartbeat: Any) -> Flavor | None:
@@ -138,6 +140,31 @@ class LinkStats:
 Tap = Callable[[str, Any, bytes], None]
 #: ``on_reject(reason, raw)``: raw is the refused bytes when there are any.
 Reject = Callable[[str, bytes], None]
+
+#: Connection kinds that take HOST:PORT.
+_NETWORK = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+
+
+def check_url(url: str) -> None:
+    """Raise UsageError (one line: what is wrong, what is expected) for a connection string
+    that cannot be opened as written; serial devices and files are left to the system.
+
+    >>> check_url("udp:127.0.0.1:14550")
+    >>> check_url("foo:bar")
+    Traceback (most recent call last):
+    lpmav.errors.UsageError: --link foo:bar: expected udp:HOST:PORT (listen), udpout:HOST:PORT, tcp:HOST:PORT or a serial device such as /dev/ttyACM0,57600
+    """
+    expected = ("expected udp:HOST:PORT (listen), udpout:HOST:PORT, tcp:HOST:PORT or a serial "
+                "device such as /dev/ttyACM0,57600")
+    kind, sep, rest = url.partition(":")
+    if not sep or kind not in _NETWORK:
+        if url.startswith(("/", "COM", "com")) or (not sep and Path(url.split(",")[0]).exists()):
+            return
+        raise UsageError(f"--link {url}: {expected}")
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--link {url}: expected {kind}:HOST:PORT with a port 1-65535")
+
 
 # --- signing --------------------------------------------------------------------------------
 
@@ -475,5 +502,16 @@ class Link:
             t_boot_ms & 0xFFFFFFFF, self.target_system, self.target_component,
             mav.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0, v_ned[0], v_ned[1], v_ned[2],
             a[0], a[1], a[2], 0.0, 0.0)
+        self.send(msg)
+        return msg
+
+    def position_setpoint(self, t_boot_ms: int, p_ned: tuple[float, float, float],
+                          v_ned: tuple[float, float, float]) -> Any:
+        """SET_POSITION_TARGET_LOCAL_NED with a position and a velocity feed-forward (both
+        autopilots then close their own position loop); returns the message."""
+        msg = self.mav.set_position_target_local_ned_encode(
+            t_boot_ms & 0xFFFFFFFF, self.target_system, self.target_component,
+            mav.MAV_FRAME_LOCAL_NED, MASK_POSITION_VELOCITY, p_ned[0], p_ned[1], p_ned[2],
+            v_ned[0], v_ned[1], v_ned[2], 0.0, 0.0, 0.0, 0.0, 0.0)
         self.send(msg)
         return msg

@@ -19,6 +19,8 @@ topic                  schema                     one message per
 /tf                    foxglove.FrameTransform    vehicle pose, map -> base_link (per state)
 /lpmav/pose            foxglove.PosesInFrame      vehicle pose in map (per state)
 /lpmav/log             foxglove.Log               every event, as a log line
+/lpmav/monitor         lpmav.Monitor              step with landmark fixes: the certificate
+                                                  monitor's residual and the cell's margin
 =====================  =========================  =============================================
 
 Attachments: ``gains.json`` (the gain table, byte for byte), ``mission.yaml`` when known, and
@@ -76,6 +78,7 @@ TOPIC_ACTIVE_CELL = "/lpmav/active_cell"
 TOPIC_TF = "/tf"
 TOPIC_POSE = "/lpmav/pose"
 TOPIC_LOG = "/lpmav/log"
+TOPIC_MONITOR = "/lpmav/monitor"
 
 #: Foxglove frame of the mission (ENU, metres) and of the vehicle.
 MAP_FRAME = "map"
@@ -252,8 +255,13 @@ def _lpmav_schemas() -> dict[str, dict[str, Any]]:
         "status": {"enum": ["ok", "goal", "lost", "stale"]},
         "velocity": _pair(), "accel": _pair(nullable=True), "u": _pair(),
         "exit_distance_m": {"type": ["number", "null"]}})
-    sent = _obj("lpmav.Setpoint", {"v_north": _num(), "v_east": _num(), "v_down": _num()},
-                description="the velocity setpoint sent (NED m/s)")
+    sent = _obj("lpmav.Setpoint", {"v_north": _num(), "v_east": _num(), "v_down": _num(),
+                                   "p_north": _num("final approach: position target, local "
+                                                   "NED m"), "p_east": _num(),
+                                   "p_down": _num()},
+                required=["v_north", "v_east", "v_down"],
+                description="the velocity setpoint sent (NED m/s); in the final approach also "
+                            "the position target (the velocity is then its feed-forward)")
     mav = _obj("lpmav.MavlinkFrame", {
         "timestamp": stamp, "direction": {"enum": list(MAVLINK_DIRECTIONS)},
         "msgid": {"type": "integer", "minimum": 0},
@@ -286,6 +294,14 @@ def _lpmav_schemas() -> dict[str, dict[str, Any]]:
             "timestamp": stamp, "run": run, "kind": {"type": "string"},
             "level": {"enum": ["info", "warning", "error"]}, "text": {"type": "string"}}),
         "lpmav.MavlinkFrame": mav,
+        "lpmav.Monitor": _obj("lpmav.Monitor", {
+            "timestamp": stamp, "run": run, "cell": {"type": "integer", "minimum": 0},
+            "residual_m": _num("largest landmark distance after the best rigid fit of the "
+                               "table's layout to the fixes"),
+            "margin_m": {"type": ["number", "null"],
+                         "description": "the cell's certified margins.wall_m"},
+            "landmarks": {"type": "integer", "minimum": 0}},
+            description="the certificate monitor, every step with landmark fixes"),
     }
 
 
@@ -305,6 +321,7 @@ CHANNELS: dict[str, str] = {
     TOPIC_MAVLINK_OUT: "lpmav.MavlinkFrame", TOPIC_MAP: "foxglove.SceneUpdate",
     TOPIC_ACTIVE_CELL: "foxglove.SceneUpdate", TOPIC_TF: "foxglove.FrameTransform",
     TOPIC_POSE: "foxglove.PosesInFrame", TOPIC_LOG: "foxglove.Log",
+    TOPIC_MONITOR: "lpmav.Monitor",
 }
 
 
@@ -642,7 +659,7 @@ class Recorder:
     def control(self, t_ns: int, fixes: Mapping[int, tuple[float, float]],
                 velocity: tuple[float, float] | None, cmd: Command,
                 sent: tuple[float, float, float] | None, *, run: int = 0,
-                reset: bool = False) -> None:
+                reset: bool = False, target: tuple[float, float, float] | None = None) -> None:
         """One ``Controller.step``: its exact inputs, its command, and the setpoint sent.
 
         ``fixes`` and ``velocity`` are exactly what ``step`` got (after the staleness filter);
@@ -651,12 +668,14 @@ class Recorder:
         """
         step = self._steps.get(run, 0)
         self._steps[run] = step + 1
-        msg = {"timestamp": stamp(t_ns), "run": run, "step": step, "reset": reset,
+        msg: dict[str, Any] = {"timestamp": stamp(t_ns), "run": run, "step": step, "reset": reset,
                "inputs": {"fixes": fixes if isinstance(fixes, dict) else dict(fixes),
                           "velocity": velocity},
                "command": command_dict(cmd),
                "sent": None if sent is None else {"v_north": sent[0], "v_east": sent[1],
                                                   "v_down": sent[2]}}
+        if target is not None and msg["sent"] is not None:
+            msg["sent"].update(p_north=target[0], p_east=target[1], p_down=target[2])
         self._write(TOPIC_CONTROL, t_ns, msg)
         if cmd.cell != self._cell.get(run, _UNSET):
             self._cell_changed(t_ns, run, cmd)
@@ -664,6 +683,13 @@ class Recorder:
             self._status[run] = cmd.status
             level: Level = "warning" if cmd.status in ("stale", "lost") else "info"
             self._event(t_ns, "status", cmd.status, level, run)
+
+    def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
+                landmarks: int, *, run: int = 0) -> None:
+        """The certificate monitor's check of one step (lpmav.monitor)."""
+        self._write(TOPIC_MONITOR, t_ns, {"timestamp": stamp(t_ns), "run": run, "cell": cell,
+                                          "residual_m": residual_m, "margin_m": margin_m,
+                                          "landmarks": landmarks})
 
     def _cell_changed(self, t_ns: int, run: int, cmd: Command) -> None:
         before = self._cell.get(run, _UNSET)
