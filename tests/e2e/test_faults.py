@@ -90,6 +90,7 @@ class Expect:
     hold: str | None = "LOITER"           # the truth's last mode (None: not judged)
     rejects: str | None = None             # a reason lpmav must have counted (regex)
     text: str = ""                          # the end in words, for docs/faults.md
+    still_m_s: float = STILL_M_S            # "still" at the goal: truth speed below this
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,15 @@ SCENARIOS: tuple[Scenario, ...] = (
              fly=("--laps", "1"), speedup=SLOW, at=(2.0, 2.0), mission="patrol",
              note="the patrol (order 2, acceleration law); lpmav used to crash here with "
                   "'ValueError: order 2: velocity is required' once its velocity was stale"),
+    Scenario("preset-ardupilot", ("--preset", "ardupilot"), GOAL,
+             note="the mock moves like ArduCopter SITL (sitl_mock/motion.py): velocity time "
+                  "constant 0.7 s, tracking bias 0.015 m/s and noise 0.03 m/s, position estimate "
+                  "drifting 0.17 m (per axis, 30 s correlation); the fixes stay true"),
+    Scenario("preset-px4sih", ("--preset", "px4sih"),
+             Expect("goal", text="reaches the goal, holds in LOITER", still_m_s=0.15),
+             note="the mock moves like PX4 SIH: time constant 1.6 s, tracking bias 0.06 m/s and "
+                  "noise 0.09 m/s, estimate drifting 1.3 m per axis; 'still' is judged at "
+                  "0.15 m/s (the tracking noise shakes a hovering vehicle)"),
     Scenario("blackout-0.5s", ("--fix-blackout", f"3,{_k(0.5, FAST)}"), RESUME),
     Scenario("blackout-5s", ("--fix-blackout", f"3,{_k(5, FAST)}"),
              Expect("abort", 1, r"^aborted: fixes stale for [0-9.]+ s: abort",
@@ -334,14 +344,14 @@ def _laps_done(flight: Flight) -> int:
     return laps(flight.truth.cell[air].tolist(), getattr(objective, "cells", ()))
 
 
-def _to_goal(flight: Flight) -> float | None:
+def _to_goal(flight: Flight, still_m_s: float = STILL_M_S) -> float | None:
     """Vehicle seconds from takeoff to the first step at the goal (GOAL_M) and still."""
     truth, world = flight.truth, flight.world
     if not isinstance(world.objective, Goal) or not (truth.up > 1e-3).any():
         return None
     gx, gy = world.objective.point
     there = np.flatnonzero((np.hypot(truth.east - gx, truth.north - gy) < GOAL_M)
-                           & (truth.speed < STILL_M_S) & (truth.up > 1.0))
+                           & (truth.speed < still_m_s) & (truth.up > 1.0))
     return float(truth.t[there[0]] - truth.takeoff_t) if there.size else None
 
 
@@ -358,7 +368,7 @@ def measure(scenario: Scenario, flight: Flight) -> Measured:
                     lc.unmatched,
                     lc.stale_moves, _rejected(flight.lines), hovered,
                     sum(t > fail_t for t in lc.arms_ns) if fail_t is not None else 0,
-                    _to_goal(flight), events=[e for _, e in lc.events])
+                    _to_goal(flight, scenario.expect.still_m_s), events=[e for _, e in lc.events])
 
 
 def run_scenario(scenario: Scenario, gains: Path, directory: Path) -> Measured:
@@ -396,7 +406,7 @@ def judge(m: Measured) -> None:
     if e.hold is not None:
         assert truth.mode[-1] == e.hold, info
     if e.end in ("goal", "hover-goal"):
-        assert goal_distance(truth, f.world) < GOAL_M and truth.speed[-1] < STILL_M_S, info
+        assert goal_distance(truth, f.world) < GOAL_M and truth.speed[-1] < e.still_m_s, info
         assert truth.up[-1] > 1.0, info
     if e.end in ("hover-goal", "hover-laps"):
         hover = next((k for k, x in enumerate(f.lines) if re.search(
