@@ -42,9 +42,9 @@ class Motion:
 
 PRESETS: dict[str, Motion] = {
     "ideal": Motion(),
-    "ardupilot": Motion("ardupilot", tau_s=0.7, bias_m_s=0.015, noise_m_s=0.03, noise_tau_s=1.0,
-                        drift_m=0.17, drift_tau_s=30.0),
-    "px4sih": Motion("px4sih", tau_s=1.6, bias_m_s=0.06, noise_m_s=0.09, noise_tau_s=1.5,
+    "ardupilot": Motion("ardupilot", tau_s=0.7, bias_m_s=0.01, noise_m_s=0.01, noise_tau_s=1.0,
+                        drift_m=0.3, drift_tau_s=30.0),
+    "px4sih": Motion("px4sih", tau_s=1.3, bias_m_s=0.03, noise_m_s=0.04, noise_tau_s=1.5,
                      drift_m=1.3, drift_tau_s=30.0),
 }
 

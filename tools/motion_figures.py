@@ -15,8 +15,12 @@ GUIDED/OFFBOARD):
   starting every second), median and max, m.
 
 ``--mock`` plans ``tests/sitl/room.yaml`` (the SITL tests' room), runs ``python -m sitl_mock
---preset P`` at speed 1 from (3, 6) and ``lpmav fly --fixes pose --on-goal land`` on it, all
-presets at once, and measures their logs. Prints one line per log.
+--preset P`` at speed 1 from (3, 6) and ``lpmav fly --fixes pose --on-goal land --no-approach``
+on it, all
+presets at once, and measures their logs. Prints one line per log. ``--no-approach``: the
+final approach hands the autopilot a position target, whose velocity field is then only a
+feed-forward, so est-cmd means something only on pure velocity setpoints (measure real flights
+flown with ``--no-approach`` too).
 """
 from __future__ import annotations
 
@@ -159,7 +163,7 @@ def fly_mock(presets: list[str], tmp: Path, seed: int) -> list[Path]:
         log = tmp / f"mock-{p}.mcap"
         fly = subprocess.Popen([sys.executable, "-m", "lpmav", "fly", str(gains), "--link",
                                 f"udp:127.0.0.1:{port}", "--fixes", "pose", "--on-goal", "land",
-                                "--log", str(log)], stdout=open(tmp / f"{p}.fly.out", "w"),
+                                "--no-approach", "--log", str(log)], stdout=open(tmp / f"{p}.fly.out", "w"),
                                stderr=subprocess.STDOUT)
         runs.append((mock, fly, log))
     logs = []
