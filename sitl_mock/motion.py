@@ -7,12 +7,13 @@ axis, long correlation time): what the autopilot believes, reports in ``LOCAL_PO
 controls its position targets on, while the truth (the truth CSV, the camera's fixes) is the true
 state. ``Disturbance`` is the seeded random state; everything here is pure but for its generator.
 
-The presets (``python tools/motion_figures.py`` measures them as it measures a real flight log):
+The presets, calibrated with ``python tools/motion_figures.py`` (which measures the mock's logs
+as it measures a real autopilot's; README, "Flying a real autopilot"):
 
 - ``ideal``: the historical mock, τ 0.2 s, no error at all (the default);
-- ``ardupilot``: ArduCopter SITL 4.7: τ 0.7 s, velocity estimate vs command median 0.02 m/s,
-  p90 0.07; position estimate vs integrated velocity 0.24 m per 10 s;
-- ``px4sih``: PX4 1.15 SIH: τ 1.6 s, median 0.09 m/s, p90 0.19; 1.7 m per 10 s (median).
+- ``ardupilot``: like ArduCopter SITL 4.7 (measured: τ 0.73 s, velocity estimate vs command
+  median 0.03 m/s, position estimate vs integrated velocity 0.22 m per 10 s);
+- ``px4sih``: like PX4 1.15 SIH (measured: τ 1.1-1.5 s, median 0.12 m/s, 1-1.5 m per 10 s).
 """
 from __future__ import annotations
 

@@ -44,6 +44,7 @@ from mcap.stream_reader import StreamReader
 
 from lpmav import replay
 from lpmav.mission import Goal
+from sitl_mock.motion import PRESETS
 
 from .test_fly import (
     FAST,
@@ -117,6 +118,13 @@ def _k(wall_s: float, speedup: float) -> str:
     return f"{wall_s * speedup:g}"
 
 
+def _motion_note(preset: str) -> str:
+    m = PRESETS[preset]
+    return (f"velocity time constant {m.tau_s:g} s, tracking bias {m.bias_m_s:g} m/s and noise "
+            f"{m.noise_m_s:g} m/s, position estimate error {m.drift_m:g} m per axis "
+            f"({m.drift_tau_s:g} s correlation)")
+
+
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("loss-0", ("--loss", "0"), GOAL, note="the baseline: a perfect link"),
     Scenario("loss-10", ("--loss", "0.1"), GOAL),
@@ -162,14 +170,13 @@ SCENARIOS: tuple[Scenario, ...] = (
              note="the patrol (order 2, acceleration law); lpmav used to crash here with "
                   "'ValueError: order 2: velocity is required' once its velocity was stale"),
     Scenario("preset-ardupilot", ("--preset", "ardupilot"), GOAL,
-             note="the mock moves like ArduCopter SITL (sitl_mock/motion.py): velocity time "
-                  "constant 0.7 s, tracking bias 0.015 m/s and noise 0.03 m/s, position estimate "
-                  "drifting 0.17 m (per axis, 30 s correlation); the fixes stay true"),
+             note="the mock moves like ArduCopter SITL (`sitl_mock/motion.py`): "
+                  + _motion_note("ardupilot") + "; the fixes stay true"),
     Scenario("preset-px4sih", ("--preset", "px4sih"),
              Expect("goal", text="reaches the goal, holds in LOITER", still_m_s=0.15),
-             note="the mock moves like PX4 SIH: time constant 1.6 s, tracking bias 0.06 m/s and "
-                  "noise 0.09 m/s, estimate drifting 1.3 m per axis; 'still' is judged at "
-                  "0.15 m/s (the tracking noise shakes a hovering vehicle)"),
+             note="the mock moves like PX4 SIH: " + _motion_note("px4sih")
+                  + "; 'still' at the goal is judged at 0.15 m/s (the tracking noise shakes a "
+                  "hovering vehicle)"),
     Scenario("blackout-0.5s", ("--fix-blackout", f"3,{_k(0.5, FAST)}"), RESUME),
     Scenario("blackout-5s", ("--fix-blackout", f"3,{_k(5, FAST)}"),
              Expect("abort", 1, r"^aborted: fixes stale for [0-9.]+ s: abort",

@@ -546,3 +546,54 @@ def test_scheduled_faults_act_after_takeoff(sitl: Any, ring: Path) -> None:
     assert f(rows[-1], "t") > t_up + 5.5
     assert {r["mode"] for r in rows if f(r, "t") >= t_up + 5.02} == {"LOITER"}   # +1 step
     assert sum(m.get_type() == "COMMAND_ACK" for m in run.log) == acks
+
+
+# --- motion presets ---------------------------------------------------------------------------
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("preset", ["ideal", "ardupilot", "px4sih"])
+def test_motion_presets_lag_err_and_drift_while_the_truth_stays_true(sitl: Any, ring: Path,
+                                                                    preset: str) -> None:
+    """``--preset``: the velocity step response has the preset's time constant (truth), the
+    vehicle tracks with the preset's error, and LOCAL_POSITION_NED drifts from the truth by the
+    estimate error (ideal: none), while the reported velocity is the true one."""
+    from sitl_mock.motion import PRESETS
+    m = PRESETS[preset]
+    run = sitl(ring, *FAST, "--ready-after", "1", "--preset", preset)
+    run.wait("HEARTBEAT", timeout=10)
+    assert retry_until_accepted(run, MAV.MAV_CMD_DO_SET_MODE, 1, 4, timeout=5).result == 0
+    assert run.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert run.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                       math.nan).result == MAV.MAV_RESULT_ACCEPTED
+    run.wait("LOCAL_POSITION_NED", lambda msg: msg.z <= -1.45, timeout=10)
+    stream = Stream(run)
+    t0 = last_position(run).time_boot_ms / 1000.0
+    stream.set(VEL_ONLY, vx=0.4)  # north, for 5 time constants
+    stream.for_seconds((5 * m.tau_s + 1.0) / 4)
+    t1 = last_position(run).time_boot_ms / 1000.0
+    lpns = [msg for msg in run.log if msg.get_type() == "LOCAL_POSITION_NED"]
+    assert run.stop() == 0
+    rows = run.truth_rows()
+    step = [r for r in rows if t0 <= f(r, "t") <= t1]
+    v0 = f(step[0], "v_north")
+    # 63 % of the step: the time constant (the setpoint arrives within a physics step or two)
+    t63 = next(f(r, "t") for r in step if f(r, "v_north") >= v0 + 0.632 * (0.4 - v0))
+    assert t63 - t0 == pytest.approx(m.tau_s, abs=0.1 + 0.2 * m.tau_s)
+    settled = [r for r in step if f(r, "t") > t0 + 4 * m.tau_s]
+    error = max(math.hypot(f(r, "v_north") - 0.4, f(r, "v_east")) for r in settled)
+    if m.bias_m_s == 0 and m.noise_m_s == 0:
+        assert error < 0.01
+    else:
+        assert 0.2 * m.bias_m_s < error < m.bias_m_s + 4 * m.noise_m_s + 0.02
+    by_t = rows_by_time(rows)
+    gaps, vgaps = [], []
+    for msg in lpns:
+        row = by_t.get(msg.time_boot_ms)
+        if row is not None and f(row, "t") > t0:
+            gaps.append(math.hypot(msg.x - f(row, "north"), msg.y - f(row, "east")))
+            vgaps.append(math.hypot(msg.vx - f(row, "v_north"), msg.vy - f(row, "v_east")))
+    assert len(gaps) > 20 and max(vgaps) < 2e-4
+    if m.drift_m == 0:
+        assert max(gaps) < 2e-4
+    else:  # the estimate error grows from 0 at boot towards its stationary deviation
+        assert 0.02 * m.drift_m < max(gaps) < 4 * m.drift_m
