@@ -16,8 +16,8 @@ passphrase whose SHA-256 is the key, as MAVProxy's ``signing setup``), sharing n
 from __future__ import annotations
 
 import hashlib
-import hmac
 import heapq
+import hmac
 import itertools
 import random
 import time

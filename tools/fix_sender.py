@@ -28,11 +28,11 @@ from pathlib import Path
 from types import FrameType
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402  (after MAVLINK20)
+from pymavlink import mavutil
 
-from lpmav import gains as gains_mod  # noqa: E402
-from lpmav.frames import Origin, local_enu_to_mission, mission_to_local_enu, parse_origin  # noqa: E402
-from sitl_mock.fixes import MAX_TARGET_NUM, Fix, landing_target  # noqa: E402
+from lpmav import gains as gains_mod
+from lpmav.frames import Origin, local_enu_to_mission, mission_to_local_enu, parse_origin
+from sitl_mock.fixes import MAX_TARGET_NUM, Fix, landing_target
 
 POSITION_INTERVAL_US = 50_000  # LOCAL_POSITION_NED at 20 Hz
 LOCAL_POSITION_NED = 32

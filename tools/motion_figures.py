@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import math
 import socket
 import statistics
@@ -42,7 +43,7 @@ WINDOW_S = 10.0
 def rows_of(log: Path, tmp: Path) -> list[dict[str, str]]:
     out = tmp / f"{log.stem}.csv"
     r = subprocess.run([sys.executable, "-m", "lpmav", "replay", str(log), "--csv", str(out)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300, check=False)
     if r.returncode != 0:
         raise SystemExit(f"error: {log}: lpmav replay failed: {r.stderr.strip()}")
     with open(out, encoding="utf-8") as f:
@@ -87,14 +88,14 @@ def est_vs_cmd(segs: list[list[tuple[float, ...]]]) -> tuple[float, float]:
 
 def fit_tau(segs: list[list[tuple[float, ...]]]) -> tuple[float, float]:
     best = (math.inf, 0.0)
-    for i in range(80):
-        tau = 0.05 * 1.05 ** (i * 1.0) if i else 0.05
+    for i in range(100):
+        tau = 0.05 * 1.05 ** i
         if tau > 4.0:
             break
         sq, n = 0.0, 0
         for seg in segs:
             ve, vn = seg[0][3], seg[0][4]
-            for a, b in zip(seg, seg[1:]):
+            for a, b in itertools.pairwise(seg):
                 k = 1.0 - math.exp(-(b[0] - a[0]) / tau)
                 ve += k * (a[1] - ve)
                 vn += k * (a[2] - vn)
@@ -156,15 +157,16 @@ def fly_mock(presets: list[str], tmp: Path, seed: int) -> list[Path]:
     runs = []
     for p in presets:
         port = _free_udp_port()
-        mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", str(world), "--link",
-                                 f"udpout:127.0.0.1:{port}", "--preset", p, "--start", "3,6",
-                                 "--seed", str(seed), "--truth", str(tmp / f"{p}.truth.csv")],
-                                stderr=open(tmp / f"{p}.mock.err", "w"))
-        log = tmp / f"mock-{p}.mcap"
-        fly = subprocess.Popen([sys.executable, "-m", "lpmav", "fly", str(gains), "--link",
-                                f"udp:127.0.0.1:{port}", "--fixes", "pose", "--on-goal", "land",
-                                "--no-approach", "--log", str(log)], stdout=open(tmp / f"{p}.fly.out", "w"),
-                               stderr=subprocess.STDOUT)
+        with open(tmp / f"{p}.mock.err", "w") as err, open(tmp / f"{p}.fly.out", "w") as out:
+            mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", str(world), "--link",
+                                     f"udpout:127.0.0.1:{port}", "--preset", p, "--start", "3,6",
+                                     "--seed", str(seed), "--truth", str(tmp / f"{p}.truth.csv")],
+                                    stderr=err)
+            log = tmp / f"mock-{p}.mcap"
+            fly = subprocess.Popen([sys.executable, "-m", "lpmav", "fly", str(gains), "--link",
+                                    f"udp:127.0.0.1:{port}", "--fixes", "pose", "--on-goal",
+                                    "land", "--no-approach", "--log", str(log)], stdout=out,
+                                   stderr=subprocess.STDOUT)
         runs.append((mock, fly, log))
     logs = []
     for mock, fly, log in runs:
@@ -176,8 +178,9 @@ def fly_mock(presets: list[str], tmp: Path, seed: int) -> list[Path]:
         mock.terminate()
         mock.wait(timeout=10)
         logs.append(log)
-        out = (tmp / f"{log.stem.removeprefix('mock-')}.fly.out").read_text(encoding="utf-8")
-        print(f"{log.name}: lpmav fly exit {fly.returncode}: {out.strip().splitlines()[-1]}",
+        said = (tmp / f"{log.stem.removeprefix('mock-')}.fly.out").read_text(encoding="utf-8")
+        last = (said.strip().splitlines() or ["(no output)"])[-1]
+        print(f"{log.name}: lpmav fly exit {fly.returncode}: {last}",
               flush=True)
     return logs
 

@@ -25,7 +25,7 @@ from typing import Any
 import pytest
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink import mavutil  # noqa: E402  (after MAVLINK20: the observer speaks MAVLink 2)
+from pymavlink import mavutil
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED_SITL = Path(__file__).parents[2].parent / "shared" / "sitl"
@@ -348,10 +348,10 @@ class Flights:
 
     def get(self, name: str, timeout: float = 600.0) -> Flight:
         if not self.event(name).wait(timeout):
-            raise AssertionError(f"flight {name} did not finish within {timeout:g} s")
+            pytest.fail(f"flight {name} did not finish within {timeout:g} s")
         r = self.results[name]
         if isinstance(r, BaseException):
-            raise AssertionError(f"flight {name} could not run: {r!r}") from r
+            pytest.fail(f"flight {name} could not run: {r!r}")
         return r
 
 
@@ -363,7 +363,7 @@ def sitl_session(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Pro
     root = tmp_path_factory.mktemp("sitl")
     gains = root / "room.gains.json"
     r = subprocess.run([sys.executable, "-m", "lpmav", "plan", str(ROOM), "-o", str(gains), "-q"],
-                       cwd=REPO, capture_output=True, text=True, timeout=120)
+                       cwd=REPO, capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
     procs = Procs()
     try:
@@ -408,7 +408,7 @@ def clearance_fn(mission: Path) -> Callable[[float, float], float]:
 
     def f(x: float, y: float) -> float:
         p = Point(x, y)
-        d = free.exterior.distance(p)
+        d = float(free.exterior.distance(p))
         for ring in free.interiors:
             d = min(d, ring.distance(p))
         return d if free.contains(p) else -d

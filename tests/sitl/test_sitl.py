@@ -28,8 +28,22 @@ import pytest
 import yaml
 
 from .conftest import (
-    REPO, ROOM, Flight, Flights, Observer, Procs, airborne, arrival, clearance_fn, origin_for,
-    record, run_chains, run_fly, setpoint_rate, start_ardupilot, start_px4,
+    REPO,
+    ROOM,
+    Flight,
+    Flights,
+    Observer,
+    Procs,
+    airborne,
+    arrival,
+    clearance_fn,
+    origin_for,
+    record,
+    run_chains,
+    run_fly,
+    setpoint_rate,
+    start_ardupilot,
+    start_px4,
 )
 
 pytestmark = pytest.mark.sitl
@@ -66,11 +80,10 @@ def _landed(obs: Observer, timeout: float = 90.0) -> None:
     """Wait until the vehicle is disarmed; if a flight left it in the air for 10 s, land it (as a
     pilot would) so the chain's next flight can start."""
     start = time.monotonic()
-    while obs.state() is None or obs.state()[1]:
+    while (st := obs.state()) is None or st[1]:
         now = time.monotonic()
         if now > start + timeout:
             raise AssertionError(f"{obs.flavor}: still armed {timeout:g} s after the flight")
-        st = obs.state()
         if st is not None and st[0] != "LAND" and now > start + 10:
             land = CMD["land_ap"] if obs.flavor == "ardupilot" else CMD["land_px4"]
             obs.command(MAV_CMD_DO_SET_MODE, *land)
