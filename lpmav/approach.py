@@ -15,7 +15,10 @@ velocity feed-forward* instead of a velocity alone:
   distance when the vehicle is nearer the goal than it (a vehicle arriving fast overshoots);
 - every tick the target is the reference *relative to the goal landmark's fix*: the vehicle's
   position plus ``fix_goal + offset`` (``offset`` = reference - goal), so the target follows the
-  landmark, not the autopilot's drifting frame; the feed-forward is the reference's velocity.
+  landmark, not the autopilot's drifting frame; the feed-forward is the reference's velocity;
+- once the reference is at the goal, a slow integral trim (``TRIM_GAIN_PER_S``, at most
+  ``TRIM_MAX_M``) moves the target against the vehicle's remaining offset, since the
+  autopilot's own position loop is proportional (PX4 SIH drifts 0.2-0.5 m off a fixed target).
 
 Why the certificate's promises hold: ``radius_m`` is at most half the distance from the goal to
 the nearest wall less the clearance, so the disc of radius ``2 radius_m`` around the goal lies in
@@ -43,6 +46,11 @@ RATE_PER_S = 0.6
 LAG_M = 0.3
 #: The approach ends when the vehicle is farther than EXIT_FACTOR * radius from the goal.
 EXIT_FACTOR = 1.3
+#: Once the reference is at the goal, the target is trimmed by this integral gain (1/s) on the
+#: vehicle's offset from the goal, up to TRIM_MAX_M: the autopilot's position loop is
+#: proportional, and PX4 SIH's estimator drift holds it 0.2-0.5 m off a fixed target.
+TRIM_GAIN_PER_S = 0.2
+TRIM_MAX_M = 0.5
 
 
 def wall_distance(table: GainTable, point: Vec2) -> float:
@@ -85,6 +93,7 @@ class FinalApproach:
         self.speed_m_s = min(SPEED_M_S, table.params.u_max)
         self.goal_cells = frozenset(c.id for c in table.cells if isinstance(c.exit, GoalExit))
         self.offset: Vec2 | None = None  # reference - goal, m; None: the approach is off
+        self.trim: Vec2 = (0.0, 0.0)  # target - reference once the reference is at the goal
 
     @property
     def active(self) -> bool:
@@ -105,6 +114,7 @@ class FinalApproach:
             return None
         if self.offset is None:
             self.offset = (-goal_fix[0], -goal_fix[1])  # the reference starts at the vehicle
+            self.trim = (0.0, 0.0)
         ox, oy = self.offset
         r = math.hypot(ox, oy)
         # the reference never stays behind a vehicle nearer the goal than it is (a vehicle
@@ -116,7 +126,17 @@ class FinalApproach:
             ox, oy = ox - ox / r * step, oy - oy / r * step
         self.offset = (ox, oy)
         v = _velocity(ox, oy, step, dt)
-        return ApproachSetpoint((goal_fix[0] + ox, goal_fix[1] + oy), v, math.hypot(ox, oy))
+        if ox == 0 and oy == 0:  # at the goal: integrate the offset out of the autopilot's hold
+            tx = self.trim[0] + TRIM_GAIN_PER_S * goal_fix[0] * dt
+            ty = self.trim[1] + TRIM_GAIN_PER_S * goal_fix[1] * dt
+            size = math.hypot(tx, ty)
+            most = min(TRIM_MAX_M, self.radius_m / 2)  # the target stays well inside the disc
+            if size > most:
+                tx, ty = tx * most / size, ty * most / size
+            self.trim = (tx, ty)
+        tx, ty = self.trim
+        return ApproachSetpoint((goal_fix[0] + ox + tx, goal_fix[1] + oy + ty), v,
+                                math.hypot(ox, oy))
 
 
 def _velocity(ox: float, oy: float, step: float, dt: float) -> Vec2:

@@ -27,7 +27,7 @@ _CELL = "#9aa7b8"
 
 #: Info events marked on the floor plan (warnings and errors always are); events labelled there.
 _MARKED = ("failsafe", "done", "land", "landed", "airborne")
-_LABELLED = ("failsafe", "operator")
+_LABELLED = ("failsafe", "operator", "monitor", "stall")
 
 
 def draw_cells(ax: Axes, cells: Sequence[Sequence[tuple[float, float]]], table: GainTable, *,
@@ -115,6 +115,14 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
     for run in sorted(groups):
         controls, states, _, events = groups[run]
         _draw_run(ax, ax_v, ax_d, controls, states, events, goal, colors, len(groups) > 1)
+    if flight.monitor:  # the certificate monitor: residual against the current cell's margin
+        t0 = min(timestamps(flight.controls, flight.states, flight.events))
+        tm = [(m[0] - t0) * 1e-9 for m in flight.monitor]
+        ax_d.plot(tm, [m[2] for m in flight.monitor], lw=0.8, color="#8e44ad",
+                  label="monitor residual (m)")
+        ax_d.plot(tm, [m[3] if m[3] is not None else math.nan for m in flight.monitor],
+                  lw=0.8, ls=":", color="#8e44ad", label="cell margin (m)")
+        ax_d.legend(fontsize=7, loc="upper right")
     ax_v.set_ylabel("speed (m/s)")
     ax_d.set_ylabel("distance to goal (m)" if goal is not None else "distance to exit (m)")
     ax_d.set_xlabel("time (s)")

@@ -110,6 +110,8 @@ class Flight:
     truncated: bool
     problem: str | None  # why the scan stopped before the end of a finished file
     size_bytes: int
+    #: the certificate monitor's checks: (t_ns, cell, residual m, margin m or None)
+    monitor: tuple[tuple[int, int, float, float | None], ...] = ()
 
     def meta(self, key: str, default: str | None = None) -> str | None:
         """A value of the ``lpmav`` metadata."""
@@ -138,6 +140,7 @@ class _Collector:
         self.fixes: list[FixesRecord] = []
         self.events: list[EventRecord] = []
         self.setpoint_frames: list[int] = []
+        self.monitor: list[tuple[int, int, float, float | None]] = []
         self.footer = False
 
     def add(self, record: object) -> None:
@@ -225,9 +228,15 @@ def _event(c: _Collector, t: int, d: dict[str, Any]) -> None:
                                 level=str(d["level"]), text=str(d["text"])))
 
 
+def _monitor(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    margin = d["margin_m"]
+    c.monitor.append((t, int(d["cell"]), float(d["residual_m"]),
+                      None if margin is None else float(margin)))
+
+
 _DECODERS: dict[str, Callable[[_Collector, int, dict[str, Any]], None]] = {
     L.TOPIC_CONTROL: _control, L.TOPIC_STATE: _state, L.TOPIC_FIXES: _fixes,
-    L.TOPIC_EVENTS: _event, L.TOPIC_MAVLINK_OUT: _mavlink_out}
+    L.TOPIC_EVENTS: _event, L.TOPIC_MAVLINK_OUT: _mavlink_out, L.TOPIC_MONITOR: _monitor}
 
 
 def read(path: str | Path, *, progress: Progress | None = None) -> Flight:
@@ -305,7 +314,7 @@ def _flight(c: _Collector, problem: str | None, size: int) -> Flight:
         world_cells=world_cells, world_goal=world_goal, controls=tuple(c.controls),
         states=tuple(c.states), fixes=tuple(c.fixes), events=tuple(c.events),
         setpoint_frames=tuple(c.setpoint_frames), counts=tuple(sorted(c.counts.items())), truncated=not c.footer, problem=problem,
-        size_bytes=size)
+        size_bytes=size, monitor=tuple(c.monitor))
 
 
 def _world(c: _Collector) -> tuple[tuple[tuple[Point, ...], ...] | None, Point | None]:
@@ -384,6 +393,7 @@ class Summary:
     counts: tuple[tuple[str, int], ...]
     duration_s: float
     clearance_m: float | None
+    monitor: str | None = None  # the certificate monitor's line (flights with landmark fixes)
 
 
 def summarize(flight: Flight, *, dropout_s: float | None = None) -> Summary:
@@ -409,7 +419,26 @@ def summarize(flight: Flight, *, dropout_s: float | None = None) -> Summary:
         metadata=flight.metadata, runs=runs, outcome=end[-1].text if end else None,
         truncated=flight.truncated, problem=flight.problem, counts=flight.counts,
         duration_s=(max(times) - min(times)) * _NS if times else 0.0,
-        clearance_m=flight.table.params.clearance if flight.table else None)
+        clearance_m=flight.table.params.clearance if flight.table else None,
+        monitor=monitor_line(flight.monitor))
+
+
+def monitor_line(checks: Sequence[tuple[int, int, float, float | None]]) -> str | None:
+    """What the certificate monitor saw: the cells whose landmarks were farther from the table's
+    layout than their certified margin, and the worst residual (None: no checks recorded)."""
+    if not checks:
+        return None
+    over: dict[int, float] = {}
+    for _, cell, residual, margin in checks:
+        if margin is not None and residual > margin:
+            over[cell] = max(over.get(cell, 0.0), residual)
+    worst = max(checks, key=lambda c: c[2])
+    head = (f"certificate monitor: {len(checks)} checks, worst residual {worst[2]:.3f} m in cell "
+            f"{worst[1]} (margin {_s(worst[3], ' m', '.3f')})")
+    if not over:
+        return head + "; within every cell's margin"
+    return head + "; beyond the margin in " + ", ".join(
+        f"cell {c} ({r:.2f} m)" for c, r in sorted(over.items()))
 
 
 _Group = tuple[list[ControlRecord], list[StateRecord], list[FixesRecord], list[EventRecord]]
@@ -725,6 +754,8 @@ def format_summary(summary: Summary) -> str:
     else:
         for r in summary.runs:
             lines += _run_lines(r, summary.clearance_m)
+    if summary.monitor is not None:
+        lines.append(summary.monitor)
     counts = dict(summary.counts)
     lines.append("messages: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
     return "\n".join(lines)

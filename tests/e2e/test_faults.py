@@ -132,7 +132,7 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("link-cut-1s", ("--link-cut", f"3,{_k(1, SLOW)}"), RESUME, speedup=SLOW,
              note="shorter than the heartbeat timeout (3 s) and than GUID_TIMEOUT"),
     Scenario("link-cut-10s", ("--link-cut", f"3,{_k(10, SLOW)}"),
-             Expect("abort", 1, r"^aborted: heartbeat lost for [0-9.]+ s: abort",
+             Expect("abort", 1, r"^aborted: link lost: nothing from the autopilot for [0-9.]+ s: abort",
                     text="the vehicle stops by its own GUID_TIMEOUT; lpmav aborts on the lost "
                          "heartbeat and sets LOITER once the link is back; exit 1"),
              speedup=SLOW),

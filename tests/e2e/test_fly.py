@@ -470,14 +470,16 @@ def test_fix_blackout_hovers_then_resumes(launch: Launcher, tables: dict[str, Pa
 @pytest.mark.e2e
 def test_link_cut_stops_the_vehicle_and_aborts(launch: Launcher, tables: dict[str, Path]) -> None:
     """A 5 s link cut: ArduPilot stops by GUID_TIMEOUT (3 s after the last setpoint), lpmav
-    aborts on the lost heartbeat and, once the link is back, leaves the vehicle in LOITER."""
+    aborts when nothing has come from the autopilot for --link-timeout (3 s) and, once the link
+    is back, leaves the vehicle in LOITER."""
     t0, wall_s = 2.0, 5.0
     run = launch(MISSIONS / "building.yaml", tables["building"], speedup=SLOW,
                  mock=("--link-cut", f"{t0:g},{wall_s * SLOW:g}"))
     flight = run.finish(timeout=60)
     assert flight.status == 1, flight.out
-    assert re.search(r"heartbeat lost for [0-9.]+ s: abort", flight.out), flight.out
-    assert flight.lines[-1].startswith("aborted: heartbeat lost")
+    assert re.search(r"link lost: nothing from the autopilot for [0-9.]+ s: abort", flight.out), \
+        flight.out
+    assert flight.lines[-1].startswith("aborted: link lost")
     print(flight.summary())
     truth = flight.truth
     cut = truth.takeoff_t + t0
