@@ -44,6 +44,8 @@ SPEED_M_S = 0.5
 RATE_PER_S = 0.6
 #: The reference waits while the vehicle is farther than this from it (m).
 LAG_M = 0.3
+#: The reference is at the goal once this close (m).
+ARRIVED_M = 0.01
 #: The approach ends when the vehicle is farther than EXIT_FACTOR * radius from the goal.
 EXIT_FACTOR = 1.3
 #: Once the reference is at the goal, the target is trimmed by this integral gain (1/s) on the
@@ -122,6 +124,8 @@ class FinalApproach:
         step = max(0.0, r - distance)
         speed = 0.0 if distance > r + LAG_M or r == 0 else min(self.speed_m_s, RATE_PER_S * r)
         step = min(r, max(step, speed * dt))
+        if r - step < ARRIVED_M and speed > 0:  # the exponential tail: the reference is there
+            step = r
         if r > 0:
             ox, oy = ox - ox / r * step, oy - oy / r * step
         self.offset = (ox, oy)

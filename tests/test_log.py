@@ -62,7 +62,7 @@ def fly(path: Path, steps: int = 200) -> tuple[dict[str, int], dict[str, int]]:
                                                     autopilot="ardupilot",
                                                     argv=["lpmav", "fly", "t.gains.json"],
                                                     start_ns=T0))
-    calls: dict[str, int] = {"fixes": 0, "control": 0, "state": 0, "in": 0, "out": 0,
+    calls: dict[str, int] = {"fixes": 0, "control": 0, "monitor": 0, "state": 0, "in": 0, "out": 0,
                              "event": 0}
     p = [1.0, 1.0]
     for k in range(steps):
@@ -70,12 +70,14 @@ def fly(path: Path, steps: int = 200) -> tuple[dict[str, int], dict[str, int]]:
         fixes = {i: (q[0] - p[0], q[1] - p[1]) for i, q in enumerate(t.landmarks)}
         rec.fixes(now, fixes, {i: 0.02 for i in fixes})
         cmd = ctl.step(fixes)
-        rec.control(now, fixes, None, cmd, (cmd.velocity[1], cmd.velocity[0], 0.0))
+        rec.control(now, fixes, None, cmd, (cmd.velocity[1], cmd.velocity[0], 0.0),
+                    target=(p[1], p[0], -1.5) if k % 2 else None)  # a final-approach target
+        rec.monitor(now, cmd.cell if cmd.cell is not None else 0, 0.01 * k, 0.4, 4)
         rec.state(now, (p[0], p[1], 1.5), (cmd.velocity[0], cmd.velocity[1], 0.0),
                   (0.0, 0.01, 0.5), "GUIDED", True)
         rec.mavlink(now, "in", 32, 1, 1, bytes(range(40)))
         rec.mavlink(now, "out", 84, 255, 190, b"\xfd\x35" + bytes(51))
-        for key in ("fixes", "control", "state", "in", "out"):
+        for key in ("fixes", "control", "monitor", "state", "in", "out"):
             calls[key] += 1
         if k == 20:
             rec.event(now, "statustext", "EKF3 IMU0 is using GPS", "info")
@@ -117,6 +119,7 @@ def test_round_trip_every_channel_valid_and_counted(tmp_path: Path) -> None:
     assert by_topic[log.TOPIC_TF] == by_topic[log.TOPIC_POSE] == calls["state"]
     assert by_topic[log.TOPIC_MAVLINK_IN] == calls["in"]
     assert by_topic[log.TOPIC_MAVLINK_OUT] == calls["out"]
+    assert by_topic[log.TOPIC_MONITOR] == calls["monitor"]
     assert by_topic[log.TOPIC_MAP] == 1 + (n - 1) * DT // log.MAP_REPEAT_NS
     assert by_topic[log.TOPIC_EVENTS] == by_topic[log.TOPIC_LOG] >= calls["event"] + 1
 

@@ -1,0 +1,187 @@
+"""The onboard loop's pure parts: the final approach, the progress watchdog, the certificate
+monitor (lpmav.approach, lpmav.watchdog, lpmav.monitor)."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from lpmav import mission, plan
+from lpmav.approach import FinalApproach, approach_radius, wall_distance
+from lpmav.monitor import CertificateMonitor, rigid_residual
+from lpmav.watchdog import FACTOR, FLOOR_S, GOAL_REGION, StallWatch
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+ROOM = {"lpmav": 1, "name": "room", "frame": "enu",
+        "map": {"boundary": [[0, 0], [16, 0], [16, 12], [0, 12]],
+                "obstacles": [[[6.5, 4.5], [7.5, 4.5], [7.5, 7.5], [6.5, 7.5]]],
+                "cells": "auto", "max_cell_size": 6.0},
+        "objective": {"goal": [11, 6]},
+        "vehicle": {"order": 1, "max_speed": 1.0, "altitude": 1.5, "clearance": 0.3},
+        "controller": {"c_b": 0.2, "c_v": 0.1, "w_b": 1.0, "w_l": 20.0}}
+
+
+@pytest.fixture(scope="module")
+def room():
+    return plan.plan(mission.parse(ROOM, source="room.yaml")).table
+
+
+@pytest.fixture(scope="module")
+def building():
+    return plan.plan(mission.load(MISSIONS / "building.yaml")).table
+
+
+def _fly_approach(table, start, v0, *, bias, tau_s=1.5, kp=0.95, dt=0.05, seconds=30.0):
+    """A PX4-SIH-like vehicle: the autopilot's position loop (P ``kp``) plus the feed-forward
+    sets a velocity, which the vehicle follows with a first-order lag ``tau_s``; its position
+    estimate drifts by ``bias`` m/s on top. Returns the track and the setpoints."""
+    a = FinalApproach(table)
+    goal = table.objective.point
+    cell = next(iter(a.goal_cells))
+    p, v = list(start), list(v0)
+    track, sps = [], []
+    for k in range(int(seconds / dt)):
+        fix = (goal[0] - p[0], goal[1] - p[1])
+        sp = a.step(cell, fix, dt)
+        assert sp is not None, f"the approach ended at {p} after {k * dt:.1f} s"
+        target = (p[0] + sp.target_rel[0], p[1] + sp.target_rel[1])
+        want = [kp * (target[i] - p[i]) + sp.velocity[i] for i in range(2)]
+        v = [v[i] + (want[i] - v[i]) * dt / tau_s for i in range(2)]
+        p = [p[i] + (v[i] + bias[i]) * dt for i in range(2)]
+        track.append((k * dt, *p))
+        sps.append((sp, target))
+    return track, sps
+
+
+def test_approach_radius_is_half_the_way_to_the_clearance_band(room):
+    # the pillar's east face is 3.5 m from the goal (11, 6): 3.5 - 0.3 clearance, halved, > 1.5
+    assert wall_distance(room, (11.0, 6.0)) == pytest.approx(3.5)
+    assert approach_radius(room) == pytest.approx(1.5)
+    assert approach_radius(room, 5.0) == pytest.approx((3.5 - 0.3) / 2)
+
+
+def test_no_approach_on_a_patrol():
+    table = plan.plan(mission.load(MISSIONS / "patrol.yaml")).table
+    a = FinalApproach(table)
+    assert a.radius_m == 0 and a.step(0, (0.1, 0.1), 0.05) is None
+
+
+def test_approach_holds_a_drifting_slow_vehicle_on_the_goal(room):
+    """The case of issue 15: PX4 SIH's lag and 0.15 m/s of drift held the certified field's
+    vehicle ~1 m off the goal; the approach brings it within 5 cm and keeps it there."""
+    goal = room.objective.point
+    start = (goal[0] - 1.4, goal[1] + 0.2)
+    track, sps = _fly_approach(room, start, (0.35, 0.0), bias=(0.12, -0.09))
+    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 20.0]
+    assert max(late) < 0.05, max(late)
+    within = next(t for t, x, y in track if math.hypot(x - goal[0], y - goal[1]) < 0.1)
+    assert within < 15.0
+    # the promises: never farther from the goal than the disc the walls allow, and the
+    # reference never faster than the vehicle's speed limit
+    assert max(math.hypot(x - goal[0], y - goal[1]) for _, x, y in track) < 2 * 1.5
+    assert max(math.hypot(*sp.velocity) for sp, _ in sps) <= room.params.u_max + 1e-9
+    assert all(math.dist(target, goal) <= 1.5 + 1e-9 for _, target in sps)
+
+
+def test_without_the_trim_the_drift_would_hold_it_off(room, monkeypatch):
+    """The trim is what removes the offset a proportional position loop leaves."""
+    import lpmav.approach as approach
+    monkeypatch.setattr(approach, "TRIM_GAIN_PER_S", 0.0)
+    goal = room.objective.point
+    track, _ = _fly_approach(room, (goal[0] - 1.0, goal[1]), (0.3, 0.0), bias=(0.12, -0.09))
+    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 20.0]
+    assert min(late) > 0.1  # bias / kp = 0.16 m
+
+
+def test_approach_ends_outside_the_goal_cells_or_the_disc(room):
+    a = FinalApproach(room)
+    cell = next(iter(a.goal_cells))
+    other = next(c.id for c in room.cells if c.id not in a.goal_cells)
+    assert a.step(cell, (1.6, 0.0), 0.05) is None  # farther than the radius: not started
+    assert a.step(cell, (1.4, 0.0), 0.05) is not None and a.active
+    assert a.step(cell, (1.8, 0.0), 0.05) is not None  # within the exit hysteresis
+    assert a.step(cell, (2.0, 0.0), 0.05) is None and not a.active
+    assert a.step(cell, (1.0, 0.0), 0.05) is not None
+    assert a.step(other, (1.0, 0.0), 0.05) is None and not a.active
+    assert a.step(cell, None, 0.05) is None
+
+
+def test_reference_waits_for_a_lagging_vehicle_and_never_stays_behind(room):
+    a = FinalApproach(room)
+    cell = next(iter(a.goal_cells))
+    a.step(cell, (1.2, 0.0), 0.05)
+    for _ in range(40):  # the vehicle does not move: the reference goes at most LAG_M ahead
+        sp = a.step(cell, (1.2, 0.0), 0.05)
+    assert sp is not None and 1.2 - 0.3 - 0.05 <= sp.reference_m <= 1.2 - 0.3 + 1e-9
+    sp = a.step(cell, (0.4, 0.0), 0.05)  # it overshot the reference: the reference jumps
+    assert sp is not None and sp.reference_m <= 0.4 + 1e-9
+
+
+def test_watchdog_fires_once_per_visit_past_the_certified_exit(room):
+    w = StallWatch(room)
+    cell = next(c for c in room.cells if c.margins and c.margins.exit_time_s)
+    allowed = max(FACTOR * cell.margins.exit_time_s, FLOOR_S)
+    assert w.update(0.0, cell.id) is None
+    assert w.update(allowed - 0.1, cell.id) is None
+    assert w.update(allowed - 0.05, None) is None  # lost: the clock keeps running
+    stall = w.update(allowed + 0.1, cell.id)
+    assert stall is not None and stall.certified and stall.cell == cell.id
+    assert stall.text == (f"no progress in cell {cell.id} for {allowed + 0.1:.0f} s; certified "
+                          f"exit {cell.margins.exit_time_s:.0f} s")
+    assert w.update(allowed + 5.0, cell.id) is None  # once
+    nxt = cell.exit.next
+    assert w.update(allowed + 6.0, nxt) is None  # a new cell, a new clock
+    assert w.update(allowed + 6.0 + w.allowed_s(nxt if nxt not in w.goal_cells
+                                                else GOAL_REGION) + 1, nxt) is not None
+
+
+def test_watchdog_counts_the_goal_cells_as_one_region(room):
+    w = StallWatch(room)
+    goal_cells = sorted(w.goal_cells)
+    assert len(goal_cells) > 1
+    limit = w.allowed_s(GOAL_REGION)
+    t = 0.0
+    while t < limit - 1:  # wandering from goal cell to goal cell does not reset the clock
+        assert w.update(t, goal_cells[int(t) % len(goal_cells)]) is None
+        t += 0.5
+    stall = w.update(limit + 0.5, goal_cells[0])
+    assert stall is not None and stall.cell == GOAL_REGION and not stall.certified
+    assert stall.text.startswith("no progress in the goal cells for")
+
+
+def test_rigid_residual_ignores_rigid_motion_and_measures_deformation():
+    model = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)]
+    c, s = math.cos(0.4), math.sin(0.4)
+    moved = [(c * x - s * y + 7.0, s * x + c * y - 2.0) for x, y in model]
+    assert rigid_residual(model, moved) < 1e-9
+    bent = list(moved)
+    bent[2] = (bent[2][0] + 0.8, bent[2][1])
+    r = rigid_residual(model, bent)
+    # the fit spreads one landmark's 0.8 m over all four: at least 3/4 of it is left on it
+    assert 0.8 * 0.5 < r <= 0.8
+
+
+@pytest.mark.parametrize("world, warned", [
+    ("building", []), ("building.walls-moved", [13, 16]),
+    ("building.obstacle-rotated", [1, 4, 13, 16]), ("building.far", [1, 4, 7, 13, 16])])
+def test_monitor_against_the_shipped_worlds(building, world, warned):
+    """The monitor in every cell, seen from its centre in each world (the deformed worlds keep
+    the cells and the landmark numbering): silent in the nominal world; in the deformed ones it
+    names the cells whose landmarks moved beyond their certified margin (walls moved: the two
+    cells by the moved wall), and the cells round the far world's enlarged office block."""
+    w = mission.load(MISSIONS / f"{world}.yaml")
+    positions, per_cell = mission.landmarks(w.cells)
+    mon = CertificateMonitor(building)
+    exceeded = []
+    for c, ids in zip(building.cells, per_cell):
+        cx = sum(positions[i][0] for i in ids) / len(ids)
+        cy = sum(positions[i][1] for i in ids) / len(ids)
+        fixes = {i: (positions[i][0] - cx, positions[i][1] - cy) for i in c.landmark_ids}
+        check = mon.check(c.id, fixes)
+        assert check is not None and check.landmarks == len(c.landmark_ids)
+        if mon.first_excess(check):
+            exceeded.append(c.id)
+        assert not mon.first_excess(check)  # once per cell
+    assert exceeded == warned
