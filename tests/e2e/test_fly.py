@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 import shapely
 
-from lpmav import cli
+from lpmav import cli, replay
 from lpmav.mission import Goal, Mission, PatrolCells, load
 
 REPO = Path(__file__).resolve().parents[2]
@@ -429,6 +429,39 @@ def test_packet_loss(launch: Launcher, tables: dict[str, Path]) -> None:
     flight = launch(MISSIONS / "building.yaml", tables["building"], mock=("--loss", "0.2"),
                     fly=("--on-goal", "land")).finish(timeout=90)
     assert_goal_reached(flight, landed=True)
+
+
+@pytest.mark.e2e
+def test_lossy_link_lives_on_every_message(launch: Launcher, tables: dict[str, Path]) -> None:
+    """35 % loss each way in real time (--speedup 1): the autopilot's 1 Hz heartbeats are lost
+    three in a row about every 25 s, which ended such flights as "heartbeat lost" while
+    telemetry kept coming at 20 Hz; the link is judged by every message, so the flight goes on."""
+    flight = launch(MISSIONS / "building.yaml", tables["building"], at=ENTRANCES[2], speedup=1,
+                    mock=("--loss", "0.35"), fly=("--on-goal", "land")).finish(timeout=120)
+    assert "link lost" not in flight.out, flight.out
+    assert_goal_reached(flight, landed=True)
+
+
+@pytest.mark.e2e
+def test_autopilot_killed_mid_flight(launch: Launcher, tables: dict[str, Path]) -> None:
+    """The autopilot dies in flight: lpmav aborts on the silent link, tries LOITER twice and says
+    why it failed (nothing heard), quoting no STATUSTEXT from before ("Takeoff to 1.5 m"), and
+    the warning is in the log's events."""
+    run = launch(MISSIONS / "building.yaml", tables["building"], log=True)
+    run.wait_line(r"^cell: cell \d+ \(from", timeout=40)
+    stop(run.mock)
+    t_kill = time.monotonic()
+    status = run.fly.wait(timeout=30)
+    lines = run._drain()
+    out = "\n".join(lines)
+    assert status == 1, out
+    assert re.search(r"link lost: nothing from the autopilot for 3\.\d s: abort", out), out
+    recovery = [ln for ln in lines if "recovery incomplete" in ln]
+    assert recovery and "nothing heard from the autopilot" in recovery[0], out
+    assert "Takeoff" not in recovery[0] and time.monotonic() - t_kill < 15
+    assert run.log is not None
+    events = [e for e in replay.read(run.log).events if e.kind == "recovery"]
+    assert events and events[0].level == "warning" and "LOITER" in events[0].text
 
 
 @pytest.mark.e2e
