@@ -51,8 +51,8 @@ EXIT_FACTOR = 1.3
 #: Once the reference is at the goal, the target is trimmed by this integral gain (1/s) on the
 #: vehicle's offset from the goal, up to TRIM_MAX_M: the autopilot's position loop is
 #: proportional, and PX4 SIH's estimator drift holds it 0.2-0.5 m off a fixed target.
-TRIM_GAIN_PER_S = 0.2
-TRIM_MAX_M = 0.5
+TRIM_GAIN_PER_S = 0.1
+TRIM_MAX_M = 0.3
 
 
 def wall_distance(table: GainTable, point: Vec2) -> float:

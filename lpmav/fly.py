@@ -524,7 +524,7 @@ class Flight:
                 self._event("failsafe", f"fixes back after {now - lost_since:.1f} s: resuming")
                 lost_since = None
             speed = math.hypot(*self._velocity_or_zero(now))
-            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None, speed):
+            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None):
                 return "goal reached"
             self._show(cmd, ages, speed)
 
@@ -1005,15 +1005,21 @@ def _absurd_position(msg: Any) -> str | None:
 
 class _GoalWatch:
     """Decides "goal reached": the goal landmark's fix, averaged over the last ``hold_s``, lies
-    within ``tolerance_m`` of the vehicle, which has stayed slower than ``speed_m_s`` meanwhile.
+    within ``tolerance_m`` of the vehicle, which has moved slower than ``speed_m_s`` meanwhile.
 
     The average, not every single fix: with fix noise near the tolerance (0.1 m per axis) a
     vehicle sitting on the goal sees single fixes outside it most of the time, and waiting for
-    ``hold_s`` of consecutive fixes within it would never end.
+    ``hold_s`` of consecutive fixes within it would never end. The speed is judged from the
+    fixes too (the mean of the window's second half against its first half): PX4 SIH's velocity
+    estimate reads up to 0.8 m/s while its position estimate holds within 0.1 m, and a vehicle
+    that does move shows it in its fixes.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
-    >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0), 0.0) for t in range(12)][-3:]
+    >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
     [False, True, True]
+    >>> w = _GoalWatch(1.0, 0.1, 0.15)  # passing over the goal at 0.3 m/s
+    >>> any(w.update(t / 10, (0.3 - 0.03 * t, 0.0)) for t in range(21))
+    False
     """
 
     def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
@@ -1021,9 +1027,9 @@ class _GoalWatch:
         self.since: float | None = None
         self.window: deque[tuple[float, float, float]] = deque()
 
-    def update(self, now: float, goal_fix: tuple[float, float] | None, speed: float) -> bool:
-        """One tick: the goal fix (None outside a goal cell or without fresh fixes), the speed."""
-        if goal_fix is None or speed >= self.speed_m_s:
+    def update(self, now: float, goal_fix: tuple[float, float] | None) -> bool:
+        """One tick: the goal fix (None outside a goal cell or without fresh fixes)."""
+        if goal_fix is None:
             self.since = None
             self.window.clear()
             return False
@@ -1034,7 +1040,17 @@ class _GoalWatch:
         n = len(self.window)
         east = sum(w[1] for w in self.window) / n
         north = sum(w[2] for w in self.window) / n
-        return now - self.since >= self.hold_s and math.hypot(east, north) <= self.tolerance_m
+        if now - self.since < self.hold_s or math.hypot(east, north) > self.tolerance_m:
+            return False
+        half = n // 2
+        first, second = list(self.window)[:half], list(self.window)[half:]
+        if not first:
+            return False
+        span = (sum(w[0] for w in second) / len(second)) - (sum(w[0] for w in first) / half)
+        moved = math.hypot(sum(w[1] for w in second) / len(second) - sum(w[1] for w in first)
+                           / half, sum(w[2] for w in second) / len(second)
+                           - sum(w[2] for w in first) / half)
+        return span > 0 and moved / span < self.speed_m_s
 
 
 class _LapCounter:

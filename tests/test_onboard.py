@@ -70,12 +70,13 @@ def test_no_approach_on_a_patrol():
 
 def test_approach_holds_a_drifting_slow_vehicle_on_the_goal(room):
     """The case of issue 15: PX4 SIH's lag and 0.15 m/s of drift held the certified field's
-    vehicle ~1 m off the goal; the approach brings it within 5 cm and keeps it there."""
+    vehicle ~1 m off the goal; the approach brings it within 10 cm in 15 s, then the trim within
+    3 cm."""
     goal = room.objective.point
     start = (goal[0] - 1.4, goal[1] + 0.2)
-    track, sps = _fly_approach(room, start, (0.35, 0.0), bias=(0.12, -0.09))
-    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 20.0]
-    assert max(late) < 0.05, max(late)
+    track, sps = _fly_approach(room, start, (0.35, 0.0), bias=(0.12, -0.09), seconds=40.0)
+    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 30.0]
+    assert max(late) < 0.03, max(late)
     within = next(t for t, x, y in track if math.hypot(x - goal[0], y - goal[1]) < 0.1)
     assert within < 15.0
     # the promises: never farther from the goal than the disc the walls allow, and the
@@ -90,8 +91,9 @@ def test_without_the_trim_the_drift_would_hold_it_off(room, monkeypatch):
     import lpmav.approach as approach
     monkeypatch.setattr(approach, "TRIM_GAIN_PER_S", 0.0)
     goal = room.objective.point
-    track, _ = _fly_approach(room, (goal[0] - 1.0, goal[1]), (0.3, 0.0), bias=(0.12, -0.09))
-    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 20.0]
+    track, _ = _fly_approach(room, (goal[0] - 1.0, goal[1]), (0.3, 0.0), bias=(0.12, -0.09),
+                             seconds=40.0)
+    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 30.0]
     assert min(late) > 0.1  # bias / kp = 0.16 m
 
 
