@@ -21,7 +21,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -31,9 +31,10 @@ from .control import Command, Controller
 from .approach import FinalApproach
 from .fixgate import FixGate, GateOptions
 from .gains import GainTable, GoalExit, GoalObjective, PatrolObjective
-from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mode_name
+from .link import Link, decode_fix, guided_mode, hold_mode
 from .loopstats import LoopStats
 from .monitor import CertificateMonitor, Check
+from .vehicle import Vehicle
 from .watchdog import StallWatch
 
 Say = Callable[[str], None]
@@ -88,17 +89,10 @@ TARGET_SMOOTHING_S = 0.3
 TAKEOFF_ROUNDS = 3
 #: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
-#: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
-MAX_POSITION_M = 1.0e5
-MAX_SPEED_M_S = 100.0
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
-#: Time since boot that goes back by more than this (ms) is an autopilot reboot, not reordering.
-REBOOT_BACKSTEP_MS = 1000
 #: Mode requests to a silent autopilot (nothing heard for the link timeout) before giving up.
 SILENT_ATTEMPTS = 2
-#: Why a LANDING_TARGET from anyone but the fix source (the autopilot, or --fix-source) is refused.
-FIX_NOT_FROM_SOURCE = "fix not from the fix source (see --fix-source)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,37 +145,6 @@ class Aborted(Exception):
         self.reason, self.status, self.recover = reason, status, recover
 
 
-@dataclass
-class Telemetry:
-    """The vehicle as the link reports it (local NED as received, and its mission-frame view)."""
-
-    flavor: Flavor | None = None
-    sysid: int = 0
-    compid: int = 0
-    mode: str = "?"
-    armed: bool = False
-    heartbeat_t: float = -math.inf
-    alive_t: float = -math.inf  # when anything from the autopilot last arrived
-    heartbeats: int = 0
-    position_ned: tuple[float, float, float] | None = None
-    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    position_t: float = -math.inf
-    attitude: tuple[float, float, float] | None = None
-    landed_state: int = 0
-    landed_state_t: float = -math.inf
-    boot_ms: dict[str, int] = field(default_factory=dict)  # newest time_boot_ms, by message
-    rebooted: str | None = None
-    acks: dict[int, tuple[int, float]] = field(default_factory=dict)
-    texts: list[str] = field(default_factory=list)  # the newest 20 STATUSTEXTs
-    text_count: int = 0  # STATUSTEXTs received in all
-    params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
-    sensors: tuple[int, int] | None = None  # SYS_STATUS (enabled, health) bits
-
-    @property
-    def altitude_m(self) -> float | None:
-        return -self.position_ned[2] if self.position_ned is not None else None
-
-
 class Flight:
     """One flight of a gain table over a link. ``run()`` returns the Outcome."""
 
@@ -192,7 +155,10 @@ class Flight:
         self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
         self.period_s = 1.0 / options.rate_hz
         self.ctl = Controller(table, self.period_s)
-        self.tm = Telemetry()
+        self.vehicle = Vehicle(sysid=options.sysid, compid=options.compid,
+                               fix_source=options.fix_source,
+                               our_ids=(link.mav.srcSystem, link.mav.srcComponent))
+        self.tm = self.vehicle.tm
         self.altitude_m = table.params.altitude
         self.started = clock()
         self.last_heartbeat_sent = -math.inf
@@ -795,103 +761,19 @@ class Flight:
             self._handle(msg, now)
 
     def _handle(self, msg: Any, now: float) -> None:
-        kind = msg.get_type()
-        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if self.tm.flavor is None:
-            if kind == "HEARTBEAT" and flavor_of(msg) is not None and (
-                    self.o.sysid is None or src == self.o.sysid) and (
-                    self.o.compid is None or comp == self.o.compid):
-                self.tm.flavor = flavor_of(msg)
-                self.tm.sysid, self.tm.compid = src, comp
-                self.fix_source = self.o.fix_source or (src, comp)
-            else:
-                if kind == "HEARTBEAT" and flavor_of(msg) is not None:
-                    self.link.reject("heartbeat of an autopilot other than --sysid/--compid")
-                return
-        if kind == "LANDING_TARGET":
-            if (src, comp) == (self.tm.sysid, self.tm.compid):
-                self.tm.alive_t = now
-            if (src, comp) == self.fix_source:
-                self._fix(msg, now)
-            else:
-                self.link.reject(FIX_NOT_FROM_SOURCE)
-            return
-        if src != self.tm.sysid or comp != self.tm.compid:
-            self.link.reject("from another system or component")
-            return
-        self.tm.alive_t = now  # the link lives on any message: HEARTBEATs come only at 1 Hz
-        if kind == "HEARTBEAT":
-            if flavor_of(msg) == self.tm.flavor:
-                self._heartbeat(msg, now)
-            else:
-                self.link.reject("heartbeat of another autopilot type from the autopilot's ids")
-        elif kind == "LOCAL_POSITION_NED":
-            # judge the values before the time: an absurd message must not move the clock
-            why = _absurd_position(msg)
-            if why is not None:
-                self.link.reject(why)
-            elif self._newer(msg, kind):
-                self._position(msg, now)
-        elif kind == "ATTITUDE":
-            if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
-                self.link.reject("non-finite ATTITUDE")
-            elif self._newer(msg, kind):
-                self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
-        elif kind == "SYS_STATUS":
-            self.tm.sensors = (msg.onboard_control_sensors_enabled,
-                               msg.onboard_control_sensors_health)
-        elif kind == "EXTENDED_SYS_STATE":
-            self.tm.landed_state, self.tm.landed_state_t = msg.landed_state, now
-        elif kind == "COMMAND_ACK":
-            if self._for_us(msg):
-                self.tm.acks[msg.command] = (msg.result, now)
-            else:
-                self.link.reject("COMMAND_ACK addressed to another system")
-        elif kind == "PARAM_VALUE":
-            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
-            if name and math.isfinite(msg.param_value):
-                self.tm.params[name] = float(msg.param_value)
-        elif kind == "STATUSTEXT":
-            text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
-            self.tm.texts.append(text)
-            self.tm.text_count += 1
-            del self.tm.texts[:-20]
-            self._event("autopilot", text, "warning" if msg.severity <= 4 else "info")
-
-    def _heartbeat(self, msg: Any, now: float) -> None:
-        assert self.tm.flavor is not None
-        mode = mode_name(self.tm.flavor, msg.custom_mode)
-        armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-        if self.tm.heartbeats and (mode != self.tm.mode or armed != self.tm.armed):
-            self._event("vehicle", f"mode {mode}, {'armed' if armed else 'disarmed'}")
-        self.tm.mode, self.tm.armed = mode, armed
-        self.tm.heartbeat_t = now
-        self.tm.heartbeats += 1
-
-    def _position(self, msg: Any, now: float) -> None:
-        self.tm.position_ned = (msg.x, msg.y, msg.z)
-        self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
-        self.tm.position_t = now
-        self._record_state(now)
-
-    def _for_us(self, ack: Any) -> bool:
-        """A COMMAND_ACK for us, or for everyone (MAVLink 1 acks carry no target: 0)."""
-        system, component = getattr(ack, "target_system", 0), getattr(ack, "target_component", 0)
-        return system in (0, self.link.mav.srcSystem) and component in (
-            0, self.link.mav.srcComponent)
-
-    def _newer(self, msg: Any, kind: str) -> bool:
-        """Telemetry newer than what is held (by time since boot); notes a reboot when that
-        time goes back by more than reordering could explain."""
-        ms, last = int(msg.time_boot_ms), self.tm.boot_ms.get(kind)
-        if last is not None and ms < last - REBOOT_BACKSTEP_MS and self.tm.rebooted is None:
-            self.tm.rebooted = f"its time since boot went back from {last / 1000:.1f} s to " \
-                               f"{ms / 1000:.1f} s"
-        elif last is not None and ms <= last:
-            self.link.reject("telemetry out of order or repeated")
-            return False
-        self.tm.boot_ms[kind] = ms
-        return True
+        """One message through the vehicle's filters (lpmav.vehicle); acts on what it says."""
+        u = self.vehicle.handle(msg, now)
+        for reason in u.rejects:
+            self.link.reject(reason)
+        if u.first_contact:
+            self.fix_source = self.o.fix_source or (self.tm.sysid, self.tm.compid)
+            self.vehicle.fix_source = self.fix_source
+        for kind, text, level in u.events:
+            self._event(kind, text, level)
+        if u.position:
+            self._record_state(now)
+        if u.fix is not None:
+            self._fix(u.fix, now)
 
     def _fix(self, msg: Any, now: float) -> None:
         yaw = self.tm.attitude[2] if self.tm.attitude is not None else None
@@ -991,16 +873,6 @@ class Flight:
 
     def _boot_ms(self) -> int:
         return int((self.clock() - self.started) * 1000)
-
-
-def _absurd_position(msg: Any) -> str | None:
-    """Why a LOCAL_POSITION_NED cannot be an indoor vehicle's, or None when it can."""
-    values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-    if not all(math.isfinite(v) for v in values):
-        return "non-finite LOCAL_POSITION_NED"
-    if max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > MAX_SPEED_M_S:
-        return "absurd LOCAL_POSITION_NED"
-    return None
 
 
 class _GoalWatch:
