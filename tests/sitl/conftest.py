@@ -11,6 +11,7 @@ fixture's finalizer, also when a test fails.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import subprocess
@@ -141,6 +142,7 @@ class Observer:
         self.conn: Any = None
         self.send_lock = threading.Lock()
         self.ready = threading.Event()
+        self.started = time.monotonic()
         self.thread = threading.Thread(target=self._run, name=f"observer {self.url}", daemon=True)
         self.thread.start()
 
@@ -226,9 +228,13 @@ class Observer:
         _, n, e, d, _, _ = self.samples[-1]
         return e, n, -d
 
-    def wait_settled(self, timeout: float, spread_m: float = 0.3, window_s: float = 3.0) -> None:
-        """Until the position estimate has moved less than ``spread_m`` over ``window_s`` (PX4's
-        wanders by tens of metres while its estimator converges)."""
+    def wait_settled(self, timeout: float, spread_m: float = 0.3, window_s: float = 5.0,
+                     after_s: float = 38.0) -> None:
+        """Until ``after_s`` since the observer started and the position estimate has moved
+        less than ``spread_m`` over ``window_s`` (PX4's wanders by tens of metres for ~35 s while
+        its estimator converges, with quiet spells)."""
+        t_start = self.started
+        self.wait(lambda: time.monotonic() > t_start + after_s, timeout, "the estimator's time")
         def settled() -> bool:
             now = time.monotonic()
             w = [s for s in self.samples if s[0] > now - window_s]
@@ -415,9 +421,16 @@ def clearance_fn(mission: Path) -> Callable[[float, float], float]:
     return f
 
 
-def airborne(track: list[tuple[float, float, float, float]], min_up: float = 0.5
-             ) -> list[tuple[float, float, float, float]]:
-    return [s for s in track if s[3] > min_up]
+def airborne(fl: Flight, min_up: float = 0.5) -> list[tuple[float, float, float, float]]:
+    """The track while the autopilot reported itself armed (its heartbeats) and above
+    ``min_up`` (PX4's estimate wanders, also in height, while its estimator converges)."""
+    times = [t for t, _, _ in fl.beats]
+    out = []
+    for s in fl.track:
+        i = bisect.bisect_right(times, s[0]) - 1
+        if i >= 0 and fl.beats[i][2] and s[3] > min_up:
+            out.append(s)
+    return out
 
 
 def arrival(fl: Flight, goal: tuple[float, float]) -> dict[str, float]:
@@ -429,8 +442,8 @@ def arrival(fl: Flight, goal: tuple[float, float]) -> dict[str, float]:
             if t_goal - 1.0 <= t <= t_goal]
     assert held, f"{fl.name}: no position samples before goal reached"
     held.sort()
-    first_1m = next((t for t, x, y, up in fl.track
-                     if up > 0.5 and math.hypot(x - goal[0], y - goal[1]) < 1.0), None)
+    first_1m = next((t for t, x, y, _ in airborne(fl)
+                     if math.hypot(x - goal[0], y - goal[1]) < 1.0), None)
     assert first_1m is not None, fl.describe()
     return {"held_m": held[len(held) // 2], "held_max_m": held[-1],
             "within_1m_to_goal_s": t_goal - first_1m, "goal_s": t_goal - fl.t0,

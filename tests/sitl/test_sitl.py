@@ -313,7 +313,7 @@ def test_flight_reaches_goal_inside_the_free_space(flights: Flights, root: Path,
     own position estimate on its second link), no failsafe on the way."""
     fl = flights.get(name)
     clear = clearance_fn(ROOM)
-    up = airborne(fl.track)
+    up = airborne(fl)
     assert up, f"the autopilot never reported the vehicle airborne\n{fl.describe()}"
     worst = min(up, key=lambda s: clear(s[1], s[2]))
     min_clear = clear(worst[1], worst[2])
