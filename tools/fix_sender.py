@@ -12,7 +12,9 @@ Gaussian noise of ``--noise`` m per axis, and sends the burst after a latency dr
 as ``--sysid:--compid`` (default 42:100: run ``lpmav fly --fix-source 42:100``) and a camera
 HEARTBEAT once a second. ``--origin`` is the one given to ``lpmav fly``: where the mission frame
 lies in the vehicle's local frame. No fixes below ``--min-alt`` (the camera sees nothing on the
-ground). SIGTERM stops it; it prints ``fix sender: N bursts, M fixes`` and exits 0.
+ground). ``--world WORLD.yaml`` measures the landmarks where that world has them (a deformed
+world: the same cells with vertices moved, mission.md) instead of the table's map, as a camera
+in a room that is not the plan would. SIGTERM stops it; it prints ``fix sender: N bursts, M fixes`` and exits 0.
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ from pymavlink import mavutil
 from lpmav import gains as gains_mod
 from lpmav.frames import Origin, local_enu_to_mission, mission_to_local_enu, parse_origin
 from sitl_mock.fixes import MAX_TARGET_NUM, Fix, landing_target
+from sitl_mock.world import load_world
 
 POSITION_INTERVAL_US = 50_000  # LOCAL_POSITION_NED at 20 Hz
 LOCAL_POSITION_NED = 32
@@ -61,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--position", required=True, metavar="CONN",
                    help="the autopilot link to read LOCAL_POSITION_NED from")
     p.add_argument("--to", required=True, metavar="CONN", help="where lpmav fly listens")
+    p.add_argument("--world", type=Path, metavar="WORLD.yaml",
+                   help="the real landmark positions (default: the gain table's map)")
     p.add_argument("--origin", type=_origin, default=Origin(), metavar="E,N[,YAW_DEG]")
     p.add_argument("--noise", type=float, default=0.02, metavar="M")
     p.add_argument("--latency-ms", type=_range_ms, default=(0.04, 0.06), metavar="LO-HI")
@@ -73,8 +78,13 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         table = gains_mod.load(a.gains)
+        where = table.landmarks if a.world is None else load_world(a.world).landmarks
     except Exception as e:  # noqa: BLE001 -- one line, whatever the loader says
-        print(f"error: {a.gains}: {e}", file=sys.stderr)
+        print(f"error: {a.world or a.gains}: {e}", file=sys.stderr)
+        return 2
+    if len(where) != len(table.landmarks):
+        print(f"error: {a.world}: {len(where)} landmarks, the table has {len(table.landmarks)} "
+              "(export the world with lpmav plan --export-cells)", file=sys.stderr)
         return 2
     rng = random.Random(a.seed)
     stop = False
@@ -89,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                                      source_component=a.compid + 1)
     out = mavutil.mavlink_connection(a.to, source_system=a.sysid, source_component=a.compid)
     landmarks = [(i, mission_to_local_enu(q, a.origin, point=True))
-                 for i, q in enumerate(table.landmarks) if i <= MAX_TARGET_NUM]
+                 for i, q in enumerate(where) if i <= MAX_TARGET_NUM]
     pos = None  # (wall time received, LOCAL_POSITION_NED)
     target: tuple[int, int] | None = None
     pending: deque[tuple[float, list[Fix]]] = deque()
@@ -129,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                 burst = []
                 if up >= a.min_alt:
                     for i, (le, ln) in landmarks:
-                        q = table.landmarks[i]
+                        q = where[i]
                         if math.hypot(q[0] - here[0], q[1] - here[1]) > a.range:
                             continue
                         n = [rng.gauss(0.0, a.noise) for _ in range(3)]

@@ -368,9 +368,12 @@ def sitl_session(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Pro
         pytest.skip(why)
     root = tmp_path_factory.mktemp("sitl")
     gains = root / "room.gains.json"
-    r = subprocess.run([sys.executable, "-m", "lpmav", "plan", str(ROOM), "-o", str(gains), "-q"],
+    template = root / "room.world.yaml"
+    r = subprocess.run([sys.executable, "-m", "lpmav", "plan", str(ROOM), "-o", str(gains), "-q",
+                        "--export-cells", str(template)],
                        cwd=REPO, capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
+    deform_world(template, root / DEFORMED)
     procs = Procs()
     try:
         yield procs, root, gains
@@ -399,6 +402,37 @@ def run_chains(procs: Procs, root: Path, gains: Path,
 
         threading.Thread(target=body, name=f"chain {chain}", daemon=True).start()
     return flights
+
+
+#: The deformed room some flights' camera sees (in the session folder).
+DEFORMED = "room.pillar-enlarged.yaml"
+#: How far the pillar's faces move out in it (m).
+PILLAR_GROWTH_M = 0.1
+
+
+def deform_world(template: Path, out: Path) -> None:
+    """The room with its pillar 0.1 m larger on every side: each vertex on the pillar's boundary
+    (of the pillar and of every cell) moves out along the faces it lies on; the rest stay."""
+    import yaml
+
+    w = yaml.safe_load(template.read_text(encoding="utf-8"))
+    pillar = w["map"]["obstacles"][0]
+    x0, x1 = min(p[0] for p in pillar), max(p[0] for p in pillar)
+    y0, y1 = min(p[1] for p in pillar), max(p[1] for p in pillar)
+    g = PILLAR_GROWTH_M
+
+    def move(p: list[float]) -> list[float]:
+        x, y = p
+        on_x = y0 - 1e-9 <= y <= y1 + 1e-9
+        on_y = x0 - 1e-9 <= x <= x1 + 1e-9
+        dx = -g if (abs(x - x0) < 1e-9 and on_x) else g if (abs(x - x1) < 1e-9 and on_x) else 0
+        dy = -g if (abs(y - y0) < 1e-9 and on_y) else g if (abs(y - y1) < 1e-9 and on_y) else 0
+        return [x + dx, y + dy]
+
+    w["map"]["obstacles"] = [[move(p) for p in o] for o in w["map"]["obstacles"]]
+    w["map"]["cells"] = [[move(p) for p in c] for c in w["map"]["cells"]]
+    w["name"] = f"{w['name']}.pillar-enlarged"
+    out.write_text(yaml.safe_dump(w, sort_keys=False), encoding="utf-8")
 
 
 # --- judging --------------------------------------------------------------------------------

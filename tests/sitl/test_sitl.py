@@ -28,6 +28,7 @@ import pytest
 import yaml
 
 from .conftest import (
+    DEFORMED,
     REPO,
     ROOM,
     Flight,
@@ -131,7 +132,8 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
         camera = _tool(procs, d, "fix_sender", str(gains), "--position", "tcp:127.0.0.1:5803",
                        "--to", f"udpout:127.0.0.1:{relay_port}",
                        f"--origin={origin[0]:.3f},{origin[1]:.3f}", "--noise", "0.02",
-                       "--latency-ms", "40-60", "--seed", "4")
+                       "--latency-ms", "40-60", "--seed", "4",
+                       "--world", str(gains.parent / DEFORMED))
         pilot: dict[str, float] = {}
 
         def fly_pilot(fl: Flight) -> None:  # GUIDED, arm, take off, as a pilot with a GCS
@@ -156,6 +158,7 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
                      origin, "--no-arm", "--fix-source", "42:100", "--on-goal", "land",
                      during=fly_pilot)
         fl.notes["fix_sender"] = _stop_tool(camera, d, "fix_sender")
+        fl.notes["world"] = str(gains.parent / DEFORMED)
         flights.put("ap-camera-noarm", fl)
     finally:
         obs.close()
@@ -312,12 +315,15 @@ def test_flight_reaches_goal_inside_the_free_space(flights: Flights, root: Path,
     """Exit 0 with "goal reached", landed, never inside the clearance band (by the autopilot's
     own position estimate on its second link), no failsafe on the way."""
     fl = flights.get(name)
-    clear = clearance_fn(ROOM)
+    clear = clearance_fn(Path(fl.notes.get("world", ROOM)))  # the walls the camera saw
     up = airborne(fl)
     assert up, f"the autopilot never reported the vehicle airborne\n{fl.describe()}"
     worst = min(up, key=lambda s: clear(s[1], s[2]))
     min_clear = clear(worst[1], worst[2])
     rate = setpoint_rate(fl)
+    for line in fl.out.splitlines():
+        if line.startswith(("monitor:", "watchdog:")) or "no progress" in line:
+            record(root, f"{name}: lpmav said: {line}")
     record(root, f"{name}: exit {fl.rc}, {fl.t1 - fl.t0:.0f} s, min clearance {min_clear:.2f} m "
            f"at ({worst[1]:.2f}, {worst[2]:.2f}), setpoint rate {rate} Hz, notes {fl.notes}")
     assert fl.rc == 0, fl.describe()
