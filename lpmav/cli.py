@@ -201,6 +201,10 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     "hover, then abort after --stall-patience (default); land; or only warn")
     sp.add_argument("--stall-patience", type=_positive, default=10.0, metavar="S",
                     help="--on-stall hold: hover this long, then abort (default 10)")
+    sp.add_argument("--goal-tolerance", type=_positive, metavar="M",
+                    help="'goal reached' once the goal, averaged over 1 s, is this close and the "
+                    "vehicle still (default 0.1 m); PX4 SIH, whose position hold wanders 0.2-0.5 "
+                    "m with its estimator, needs 0.2")
     sp.add_argument("--no-approach", action="store_true",
                     help="no final approach: the certified field alone flies to the goal "
                     "(default: a position target at the goal within ~1.5 m of it)")
@@ -469,7 +473,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
                          connect_timeout_s=args.connect_timeout, fix_max_age_s=args.fix_timeout,
                          arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout,
                          link_timeout_s=args.link_timeout, on_stall=args.on_stall,
-                         stall_patience_s=args.stall_patience, approach=not args.no_approach)
+                         stall_patience_s=args.stall_patience, approach=not args.no_approach,
+                         goal_tolerance_m=args.goal_tolerance)
     recorder = None
     log_path = None
     if not args.no_log:

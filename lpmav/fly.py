@@ -63,6 +63,7 @@ class FlyOptions:
     takeoff_timeout_s: float = 60.0
     goal_hold_s: float = 1.0
     goal_speed_m_s: float = 0.15
+    goal_tolerance_m: float | None = None  # "goal reached" within this (None: the Controller's)
     pilot_wait_s: float = 120.0
     land_timeout_s: float = 60.0
     start_attempts: int = 10  # mode and takeoff requests before giving up (a lossy link)
@@ -417,7 +418,8 @@ class Flight:
         period = self.period_s
         next_t = self.clock()
         lost_since: float | None = None
-        goal = _GoalWatch(self.o.goal_hold_s, self.ctl.goal_tolerance_m, self.o.goal_speed_m_s)
+        goal = _GoalWatch(self.o.goal_hold_s, self.o.goal_tolerance_m or self.ctl.goal_tolerance_m,
+                          self.o.goal_speed_m_s)
         laps = _LapCounter(self._cycle)
         last_cell: int | None = None
         self.streaming = False  # from here every setpoint is the loop's own
