@@ -92,6 +92,8 @@ TAKEOFF_ROUNDS = 3
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
+#: Telemetry not heard for this long (s) is asked for again.
+STREAM_RETRY_S = 2.0
 #: Mode requests to a silent autopilot (nothing heard for the link timeout) before giving up.
 SILENT_ATTEMPTS = 2
 
@@ -163,6 +165,8 @@ class Flight:
         self.altitude_m = table.params.altitude
         self.started = clock()
         self.last_heartbeat_sent = -math.inf
+        self._streams: dict[str, tuple[int, float]] = {}  # telemetry asked for: name -> (id, Hz)
+        self._streams_asked = -math.inf
         self.sent_setpoints = 0
         self.overruns = 0
         self.flying = False
@@ -227,11 +231,12 @@ class Flight:
                               recover=False)
             self._pump(0.1)
         self.link.target_system, self.link.target_component = self.tm.sysid, self.tm.compid
-        for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, max(20.0, self.o.rate_hz)),
-                           (mav.MAVLINK_MSG_ID_ATTITUDE, 20.0),
-                           (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
-                           (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)):
-            self.link.set_message_interval(msg_id, hz)
+        self._streams = {"LOCAL_POSITION_NED": (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                                                max(20.0, self.o.rate_hz)),
+                         "ATTITUDE": (mav.MAVLINK_MSG_ID_ATTITUDE, 20.0),
+                         "EXTENDED_SYS_STATE": (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
+                         "SYS_STATUS": (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)}
+        self._request_streams(self.clock(), everything=True)
         timeout_param = SETPOINT_TIMEOUT_PARAM[self.tm.flavor]
         self.link.request_param(timeout_param)
         self._pump(0.5)
@@ -699,12 +704,23 @@ class Flight:
             if now - self.last_heartbeat_sent >= 1.0:
                 self.link.heartbeat()
                 self.last_heartbeat_sent = now
+            if now - self._streams_asked >= STREAM_RETRY_S and self._streams:
+                self._request_streams(now)
             if stream and self.streaming and now - self._last_stream >= self.period_s:
                 self._send_hover()
             left = deadline - now
             if left <= 0:
                 return
             self.link.wait_readable(min(left, 0.05 if stop is None else 0.0002))
+
+    def _request_streams(self, now: float, *, everything: bool = False) -> None:
+        """Ask for the telemetry the loop needs; afterwards again for any not heard for
+        STREAM_RETRY_S (over a lossy link a SET_MESSAGE_INTERVAL or its effect may be lost,
+        and ArduPilot's SERIAL1 sends no LOCAL_POSITION_NED unless asked)."""
+        self._streams_asked = now
+        for name, (msg_id, hz) in self._streams.items():
+            if everything or now - self.tm.seen_t.get(name, -math.inf) > STREAM_RETRY_S:
+                self.link.set_message_interval(msg_id, hz)
 
     def _pump_until(self, done: Callable[[], bool], timeout_s: float) -> None:
         deadline = self.clock() + timeout_s

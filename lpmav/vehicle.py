@@ -62,6 +62,7 @@ class Telemetry:
     text_count: int = 0  # STATUSTEXTs received in all
     params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
     sensors: tuple[int, int] | None = None  # SYS_STATUS (enabled, health) bits
+    seen_t: dict[str, float] = field(default_factory=dict)  # when each message kind last came
 
     @property
     def altitude_m(self) -> float | None:
@@ -120,6 +121,7 @@ class Vehicle:
         if src != tm.sysid or comp != tm.compid:
             return Update(rejects=("from another system or component",))
         tm.alive_t = now  # the link lives on any message: HEARTBEATs come only at 1 Hz
+        tm.seen_t[kind] = now
         if kind == "HEARTBEAT":
             if flavor_of(msg) != tm.flavor:
                 return Update(rejects=(
