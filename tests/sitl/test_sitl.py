@@ -65,6 +65,8 @@ PY = sys.executable
 CMD = {"guided_ap": (1.0, 4.0), "althold_ap": (1.0, 2.0), "land_ap": (1.0, 9.0),
        "offboard_px4": (1.0, 6.0), "land_px4": (1.0, 4.0, 6.0)}
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_TAKEOFF = 176, 400, 22
+#: As the README says to fly PX4 SIH, whose own position hold wanders 0.2-0.5 m.
+PX4_FLY = ("--goal-tolerance", "0.2")
 
 
 def _tool(procs: Procs, d: Path, name: str, *args: str) -> Any:
@@ -238,7 +240,8 @@ def chain_px4_6(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
         obs.wait_settled(120)
         origin = origin_for(obs, START)
         fl = run_fly(procs, d, "px4-relay", obs, gains, f"udp:127.0.0.1:{lpmav_port}", origin,
-                     "--fixes", "pose", "--on-goal", "land", during=_cutter(obs, relay))
+                     "--fixes", "pose", "--on-goal", "land", *PX4_FLY,
+                     during=_cutter(obs, relay))
         fl.notes["relay"] = _stop_tool(relay, d, "lossy_relay")
         flights.put("px4-relay", fl)
     finally:
@@ -282,7 +285,7 @@ def chain_px4_7(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
                 fl.notes.setdefault("pilot_offboard_s", now - fl.t0)
 
         fl = run_fly(procs, d, "px4-camera-noarm", obs, gains, "udp:127.0.0.1:14547", origin,
-                     "--no-arm", "--fix-source", "42:100", "--on-goal", "land",
+                     "--no-arm", "--fix-source", "42:100", "--on-goal", "land", *PX4_FLY,
                      during=fly_pilot)
         fl.notes["fix_sender"] = _stop_tool(camera, d, "fix_sender")
         _stop_tool(tee, d, "lossy_relay")
