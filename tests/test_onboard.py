@@ -187,3 +187,36 @@ def test_monitor_against_the_shipped_worlds(building, world, warned):
             exceeded.append(c.id)
         assert not mon.first_excess(check)  # once per cell
     assert exceeded == warned
+
+
+# --- what a new user hit in `lpmav fly` (issue 15, item 6) ----------------------------------
+
+@pytest.mark.parametrize("link, says", [
+    ("foo:bar", "--link foo:bar: expected udp:HOST:PORT (listen), udpout:HOST:PORT, tcp:HOST:PORT"),
+    ("udp:127.0.0.1:99999", "--link udp:127.0.0.1:99999: expected udp:HOST:PORT with a port"),
+    ("tcp:localhost", "--link tcp:localhost: expected tcp:HOST:PORT")])
+def test_fly_bad_link_is_one_line_exit_2(tmp_path, capsys, room, link, says):
+    from lpmav import cli, gains
+    table = tmp_path / "room.gains.json"
+    gains.save(room, table)
+    assert cli.main(["fly", str(table), "--link", link, "--no-log"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {says}"), err
+
+
+def test_fly_a_mission_says_plan_it_first(capsys):
+    from lpmav import cli
+    path = MISSIONS / "office.yaml"
+    assert cli.main(["fly", str(path), "--link", "udp:127.0.0.1:21999", "--no-log"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: {path}: this is a mission, not a gain table: run 'lpmav plan "
+                   f"{path}' first and fly the .gains.json it writes"]
+
+
+def test_fly_help_names_the_default_log(capsys):
+    from lpmav import cli, log
+    with pytest.raises(SystemExit):
+        cli.main(["fly", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "lpmav-YYYYMMDD-HHMMSS.mcap" in text
+    assert log.default_path(0).name == "lpmav-19700101-000000.mcap"

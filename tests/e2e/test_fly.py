@@ -550,12 +550,16 @@ def test_pilot_takes_over(launch: Launcher, tables: dict[str, Path], flavor: str
                                          ("px4", "Preflight Fail: Press safety button first")],
                          ids=("ardupilot", "px4"))
 def test_arming_denied(launch: Launcher, tables: dict[str, Path], flavor: str, why: str) -> None:
-    """The autopilot refuses to arm: lpmav gives up after --arm-timeout with the reason, exit 1."""
+    """The autopilot refuses to arm: lpmav gives up after --arm-timeout with the reason, exit 1;
+    the refusal, retried every second, is said once (PX4 repeated one line 31 times)."""
     flight = launch(MISSIONS / "building.yaml", tables["building"], flavor=flavor,
-                    mock=("--deny-arm",), fly=("--arm-timeout", "2")).finish(timeout=30,
+                    mock=("--deny-arm",), fly=("--arm-timeout", "4")).finish(timeout=30,
                                                                            settle_s=0.1)
     assert flight.status == 1, flight.out
     assert flight.lines[-1].startswith("aborted: arming refused") and why in flight.lines[-1]
+    said = [ln for ln in flight.lines if ln.startswith("arming: arming refused")]
+    assert len(said) == 1 and why in said[0] and "retrying every second" in said[0], flight.out
+    assert re.search(r"arming refused [3-9] times in 4 s", flight.lines[-1]), flight.lines[-1]
     assert not flight.truth.armed.any() and not flight.truth.up.any()
     print(flight.summary())
 
