@@ -144,8 +144,8 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     sp = sub.add_parser("fly", help="fly a gain table over MAVLink (ArduPilot or PX4)",
                         description="The onboard loop: landmark fixes -> current cell -> "
                         "u = K1 y + K2 v -> velocity setpoints to an ArduPilot (GUIDED) or PX4 "
-                        "(OFFBOARD) autopilot, with failsafes (stale fixes, lost heartbeat, "
-                        "pilot takeover, unexpected disarm or landing).",
+                        "(OFFBOARD) autopilot, with failsafes (stale fixes, a silent link, no "
+                        "progress, pilot takeover, unexpected disarm or landing).",
                         epilog=_FLY_EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     sp.add_argument("gains", type=Path, metavar="GAINS.json")
     sp.add_argument("--link", required=True, metavar="CONN",

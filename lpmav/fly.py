@@ -14,6 +14,11 @@ is dropped. An autopilot whose time since boot goes back has rebooted: the fligh
 commands nothing more (the vehicle lost its motors; it must not be re-armed from here).
 Everything refused is counted, and recorded as ``rejected`` events: the first of each reason at
 once, then a count every ``reject_report_s``.
+
+The parts: ``lpmav.vehicle`` (telemetry and its filters), ``lpmav.autopilot`` (the per-flavor
+start and stop sequences), ``lpmav.approach`` (the final approach near the goal),
+``lpmav.watchdog`` (no progress in a cell) and ``lpmav.monitor`` (the world against the
+certificate); this module is the loop that ties them to the link at ``rate_hz``.
 """
 from __future__ import annotations
 
