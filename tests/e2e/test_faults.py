@@ -130,11 +130,11 @@ SCENARIOS: tuple[Scenario, ...] = (
              Expect("goal", rejects=r"out of order or repeated",
                     text="reaches the goal; overtaken and repeated fixes and telemetry refused")),
     Scenario("link-cut-1s", ("--link-cut", f"3,{_k(1, SLOW)}"), RESUME, speedup=SLOW,
-             note="shorter than the heartbeat timeout (3 s) and than GUID_TIMEOUT"),
+             note="shorter than the link timeout (3 s) and than GUID_TIMEOUT"),
     Scenario("link-cut-10s", ("--link-cut", f"3,{_k(10, SLOW)}"),
-             Expect("abort", 1, r"^aborted: link lost: nothing from the autopilot for [0-9.]+ s: abort",
-                    text="the vehicle stops by its own GUID_TIMEOUT; lpmav aborts on the lost "
-                         "heartbeat and sets LOITER once the link is back; exit 1"),
+             Expect("abort", 1, r"^aborted: link lost: nothing from the autopilot for [0-9.]+ s: "
+                    r"abort", text="the vehicle stops by its own GUID_TIMEOUT; lpmav aborts on "
+                    "the silent link and sets LOITER once the link is back; exit 1"),
              speedup=SLOW),
     Scenario("reboot", ("--reboot", "4,2"),
              Expect("abort", 1, r"^aborted: (the autopilot rebooted|the vehicle disarmed "
