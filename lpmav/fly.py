@@ -14,6 +14,11 @@ is dropped. An autopilot whose time since boot goes back has rebooted: the fligh
 commands nothing more (the vehicle lost its motors; it must not be re-armed from here).
 Everything refused is counted, and recorded as ``rejected`` events: the first of each reason at
 once, then a count every ``reject_report_s``.
+
+The parts: ``lpmav.vehicle`` (telemetry and its filters), ``lpmav.autopilot`` (the per-flavor
+start and stop sequences), ``lpmav.approach`` (the final approach near the goal),
+``lpmav.watchdog`` (no progress in a cell) and ``lpmav.monitor`` (the world against the
+certificate); this module is the loop that ties them to the link at ``rate_hz``.
 """
 from __future__ import annotations
 
@@ -21,17 +26,22 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from . import frames
 from .control import Command, Controller
+from .approach import FinalApproach
+from .autopilot import SETPOINT_TIMEOUT_PARAM, Aborted, Outcome, Sequences
 from .fixgate import FixGate, GateOptions
 from .gains import GainTable, GoalExit, GoalObjective, PatrolObjective
-from .link import Flavor, Link, decode_fix, flavor_of, guided_mode, hold_mode, mode_name
+from .link import Link, decode_fix, guided_mode
 from .loopstats import LoopStats
+from .monitor import CertificateMonitor, Check
+from .vehicle import Vehicle
+from .watchdog import StallWatch
 
 Say = Callable[[str], None]
 
@@ -52,17 +62,21 @@ class FlyOptions:
     fix_source: tuple[int, int] | None = None  # (system, component); None: the autopilot
     gate: GateOptions = GateOptions()
     connect_timeout_s: float = 30.0
-    heartbeat_timeout_s: float = 3.0
+    link_timeout_s: float = 3.0  # nothing at all from the autopilot this long: the link is lost
     fix_max_age_s: float = 0.3
     lost_abort_s: float = 3.0
     arm_timeout_s: float = 60.0
     takeoff_timeout_s: float = 60.0
     goal_hold_s: float = 1.0
     goal_speed_m_s: float = 0.15
+    goal_tolerance_m: float | None = None  # "goal reached" within this (None: the Controller's)
     pilot_wait_s: float = 120.0
     land_timeout_s: float = 60.0
     start_attempts: int = 10  # mode and takeoff requests before giving up (a lossy link)
     reject_report_s: float = 10.0
+    approach: bool = True  # the final approach near the goal (lpmav.approach)
+    on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.watchdog
+    stall_patience_s: float = 10.0  # hold after a stall this long, then abort
 
 
 #: The loop's phase lock: ticks drift toward PHASE_LAG_S after the newest fix's arrival, by at
@@ -75,28 +89,14 @@ PHASE_GAIN = 0.3
 #: When the fixes have come every period and this period's are late, the tick waits this long
 #: for them (a jitter the setpoint period can afford) rather than use the previous period's.
 FIX_WAIT_S = 0.0015
-#: Arm-and-takeoff rounds on ArduPilot when it disarms on the ground (DISARM_DELAY) before a
-#: takeoff command gets through a lossy link.
-TAKEOFF_ROUNDS = 3
-#: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
-SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
-#: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
-MAX_POSITION_M = 1.0e5
-MAX_SPEED_M_S = 100.0
+#: The final approach's position target is smoothed over this time constant (s): fix noise.
+TARGET_SMOOTHING_S = 0.3
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
-#: Time since boot that goes back by more than this (ms) is an autopilot reboot, not reordering.
-REBOOT_BACKSTEP_MS = 1000
-#: Why a LANDING_TARGET from anyone but the fix source (the autopilot, or --fix-source) is refused.
-FIX_NOT_FROM_SOURCE = "fix not from the fix source (see --fix-source)"
-
-
-@dataclass(frozen=True, slots=True)
-class Outcome:
-    """How the flight ended: the exit status (0 done, 1 aborted) and why."""
-
-    status: int
-    reason: str
+#: Requests of the setpoint-timeout parameter at connect (0.5 s apart) over a lossy link.
+PARAM_ATTEMPTS = 4
+#: Telemetry not heard for this long (s) is asked for again.
+STREAM_RETRY_S = 2.0
 
 
 def _phase_step(lag_s: float, period_s: float, locked: bool) -> float | None:
@@ -122,7 +122,10 @@ class Recorder(Protocol):
               ages_s: Mapping[int, float], /) -> None: ...
     def control(self, t_ns: int, fixes: Mapping[int, tuple[float, float]],
                 velocity: tuple[float, float] | None, cmd: Command,
-                sent: tuple[float, float, float] | None, /) -> None: ...
+                sent: tuple[float, float, float] | None, /, *,
+                target: tuple[float, float, float] | None = None) -> None: ...
+    def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
+                landmarks: int, /) -> None: ...
     def state(self, t_ns: int, position_enu: Sequence[float], velocity_enu: Sequence[float],
               attitude_rpy: Sequence[float], mode: str, armed: bool, /) -> None: ...
     def event(self, t_ns: int, kind: str, text: str,
@@ -130,44 +133,7 @@ class Recorder(Protocol):
     def flush_if_due(self) -> None: ...
 
 
-class Aborted(Exception):
-    """Raised inside the loop to end the flight: ``status`` 1 unless the operator stopped it."""
-
-    def __init__(self, reason: str, *, status: int = 1, recover: bool = True) -> None:
-        super().__init__(reason)
-        self.reason, self.status, self.recover = reason, status, recover
-
-
-@dataclass
-class Telemetry:
-    """The vehicle as the link reports it (local NED as received, and its mission-frame view)."""
-
-    flavor: Flavor | None = None
-    sysid: int = 0
-    compid: int = 0
-    mode: str = "?"
-    armed: bool = False
-    heartbeat_t: float = -math.inf
-    heartbeats: int = 0
-    position_ned: tuple[float, float, float] | None = None
-    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    position_t: float = -math.inf
-    attitude: tuple[float, float, float] | None = None
-    landed_state: int = 0
-    landed_state_t: float = -math.inf
-    boot_ms: dict[str, int] = field(default_factory=dict)  # newest time_boot_ms, by message
-    rebooted: str | None = None
-    acks: dict[int, tuple[int, float]] = field(default_factory=dict)
-    texts: list[str] = field(default_factory=list)  # the newest 20 STATUSTEXTs
-    text_count: int = 0  # STATUSTEXTs received in all
-    params: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE answers, by name
-
-    @property
-    def altitude_m(self) -> float | None:
-        return -self.position_ned[2] if self.position_ned is not None else None
-
-
-class Flight:
+class Flight(Sequences):
     """One flight of a gain table over a link. ``run()`` returns the Outcome."""
 
     def __init__(self, table: GainTable, link: Link, options: FlyOptions = FlyOptions(), *,
@@ -177,10 +143,15 @@ class Flight:
         self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
         self.period_s = 1.0 / options.rate_hz
         self.ctl = Controller(table, self.period_s)
-        self.tm = Telemetry()
+        self.vehicle = Vehicle(sysid=options.sysid, compid=options.compid,
+                               fix_source=options.fix_source,
+                               our_ids=(link.mav.srcSystem, link.mav.srcComponent))
+        self.tm = self.vehicle.tm
         self.altitude_m = table.params.altitude
         self.started = clock()
         self.last_heartbeat_sent = -math.inf
+        self._streams: dict[str, tuple[int, float]] = {}  # telemetry asked for: name -> (id, Hz)
+        self._streams_asked = -math.inf
         self.sent_setpoints = 0
         self.overruns = 0
         self.flying = False
@@ -200,6 +171,11 @@ class Flight:
         self._rejects: dict[str, int] = {}  # reason -> refused since the last report
         self._rejects_reported = -math.inf
         link.on_reject = self._rejected
+        self.approach = FinalApproach(table) if options.approach else None
+        self._target_ned: tuple[float, float] | None = None  # the approach's filtered target
+        self.stalls = StallWatch(table)
+        self.monitor = CertificateMonitor(table)
+        self.worst_residual: Check | None = None
 
     # --- running ----------------------------------------------------------------------------
 
@@ -240,11 +216,12 @@ class Flight:
                               recover=False)
             self._pump(0.1)
         self.link.target_system, self.link.target_component = self.tm.sysid, self.tm.compid
-        for msg_id, hz in ((mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, max(20.0, self.o.rate_hz)),
-                           (mav.MAVLINK_MSG_ID_ATTITUDE, 20.0),
-                           (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
-                           (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)):
-            self.link.set_message_interval(msg_id, hz)
+        self._streams = {"LOCAL_POSITION_NED": (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                                                max(20.0, self.o.rate_hz)),
+                         "ATTITUDE": (mav.MAVLINK_MSG_ID_ATTITUDE, 20.0),
+                         "EXTENDED_SYS_STATE": (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
+                         "SYS_STATUS": (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)}
+        self._request_streams(self.clock(), everything=True)
         timeout_param = SETPOINT_TIMEOUT_PARAM[self.tm.flavor]
         self.link.request_param(timeout_param)
         self._pump(0.5)
@@ -252,138 +229,12 @@ class Flight:
         pos = "valid" if self.tm.position_ned is not None else "not valid yet"
         self._event("connected", f"{name} (system {self.tm.sysid}), mode {self.tm.mode}, "
                     f"{'armed' if self.tm.armed else 'disarmed'}, position {pos}")
-        self._pump_until(lambda: timeout_param in self.tm.params, 1.0)
-        self._check_setpoint_timeout(timeout_param)
-
-    def _check_setpoint_timeout(self, param: str) -> None:
-        """Warn when a link cut could carry the vehicle through the clearance band: the autopilot
-        keeps flying the last velocity setpoint for ``param`` seconds, and the barrier allows a
-        velocity toward a wall of up to ``c_b[0] * h`` at distance ``h`` from the band (order 1),
-        so the band holds through a cut only if ``c_b[0] * timeout <= 1``."""
-        timeout = self.tm.params.get(param)
-        if timeout is None:
-            self._event("link-cut", f"{param} not reported: the vehicle's behaviour on a link "
-                        "cut is unknown", "warning")
-            return
-        c0 = self.table.params.c_b[0]
-        if self.table.order == 1 and c0 * timeout > 1.0:
-            self._event("link-cut", f"{param} is {timeout:g} s: on a link cut the vehicle flies "
-                        f"its last setpoint that long, which with c_b {c0:g} can cross the "
-                        f"clearance band near a wall (set {param} <= {1.0 / c0:.2g} s, plus "
-                        "braking, to keep it)", "warning")
-        else:
-            self._event("link-cut", f"the vehicle flies a setpoint for {param} = {timeout:g} s "
-                        "after a link cut")
-
-    def _start(self) -> None:
-        assert self.tm.flavor is not None
-        want = guided_mode(self.tm.flavor)
-        if self.o.no_arm:
-            self._wait_for_pilot(want)
-            return
-        self._wait_for_position()
-        if self.tm.flavor == "px4":
-            # PX4 enters OFFBOARD only while setpoints stream, and may switch to it disarmed
-            self.streaming = True
-            self._pump(1.2)
-            self._request_mode(want, self.o.start_attempts)
-            self._arm()
-            self.flying = True
-            self._climb()
-        else:
-            self._request_mode(want, self.o.start_attempts)
-            for round_ in range(1, TAKEOFF_ROUNDS + 1):
-                self._arm()
-                self.flying = True
-                # on a lossy link the takeoff may not get through before the autopilot's
-                # DISARM_DELAY disarms it on the ground: then (and only then) arm again
-                again = round_ < TAKEOFF_ROUNDS
-                try:
-                    self._command_until(mav.MAV_CMD_NAV_TAKEOFF,
-                                        lambda: self.link.takeoff(self.altitude_m),
-                                        lambda: not self.tm.armed or self._climbing(),
-                                        attempts=self.o.start_attempts)
-                except Aborted:
-                    if not (again and self._disarmed_on_ground()):
-                        raise
-                if not (again and self._disarmed_on_ground()):
-                    break
-                self.flying = False
-                self._event("start", f"the autopilot disarmed on the ground before the takeoff "
-                            f"got through; arming again ({round_ + 1}/{TAKEOFF_ROUNDS})",
-                            "warning")
-            self._climb()
-
-    def _wait_for_position(self) -> None:
-        """GUIDED and OFFBOARD both need the autopilot's position estimate: wait for it (up to
-        ``arm_timeout_s``; then the mode request gets the autopilot's own reason)."""
-        if self.tm.position_ned is not None:
-            return
-        self.say("waiting for the autopilot's position estimate ...")
-        self._pump_until(lambda: self.tm.position_ned is not None, self.o.arm_timeout_s)
-        if self.tm.position_ned is not None:
-            self._event("position", "position estimate valid")
-
-    def _wait_for_pilot(self, want: str) -> None:
-        self.say(f"--no-arm: waiting for the pilot to arm and switch to {want} ...")
-        deadline = self.clock() + self.o.pilot_wait_s
-        while not (self.tm.armed and self.tm.mode == want):
-            if self.clock() > deadline:
-                raise Aborted(f"the vehicle was not armed in {want} within "
-                              f"{self.o.pilot_wait_s:g} s", recover=False)
-            self.streaming = self.tm.flavor == "px4"  # PX4 enters OFFBOARD only on a stream
-            self._pump(self.period_s)
-        self.flying = True
-        self._event("start", f"vehicle armed in {want} by the pilot")
-        self._climb()
-
-    def _arm(self) -> None:
-        deadline = self.clock() + self.o.arm_timeout_s
-        while not self.tm.armed:
-            texts_before = self.tm.text_count
-            result = self._command_ack(mav.MAV_CMD_COMPONENT_ARM_DISARM, self.link.arm,
-                                       accept_failure=True)
-            if self.tm.armed or result == mav.MAV_RESULT_ACCEPTED:
-                self._pump_until(lambda: self.tm.armed, 2.0)
-                if self.tm.armed:
-                    break
-            # the autopilot's reason is a STATUSTEXT sent with the refusal, not an older one
-            why = self.tm.texts[-1] if self.tm.text_count > texts_before else "no reason given"
-            if result not in (mav.MAV_RESULT_TEMPORARILY_REJECTED, mav.MAV_RESULT_DENIED,
-                              mav.MAV_RESULT_FAILED, None, mav.MAV_RESULT_ACCEPTED):
-                raise Aborted(f"arming refused ({_result(result)}): {why}", recover=False)
-            if self.clock() > deadline:
-                raise Aborted(f"arming refused for {self.o.arm_timeout_s:g} s: {why}",
-                              recover=False)
-            self.say(f"arming refused ({_result(result)}: {why}); retrying")
-            self._pump(1.0)
-        self._event("armed", "vehicle armed")
-
-    def _request_mode(self, name: str, attempts: int = 5) -> None:
-        assert self.tm.flavor is not None
-        flavor = self.tm.flavor
-        for _ in range(attempts):
-            if self.tm.mode == name:
+        for _ in range(PARAM_ATTEMPTS):  # the request or its answer may be lost
+            if timeout_param in self.tm.params:
                 break
-            self._command_ack(mav.MAV_CMD_DO_SET_MODE, lambda: self.link.set_mode(flavor, name),
-                              accept_failure=True)
-            self._pump_until(lambda: self.tm.mode == name, 1.5)
-        if self.tm.mode != name:
-            why = self.tm.texts[-1] if self.tm.texts else "no reason given"
-            raise Aborted(f"the autopilot did not enter {name}: {why}", recover=self.flying)
-        self._event("mode", f"mode {name}")
-
-    def _climb(self) -> None:
-        deadline = self.clock() + self.o.takeoff_timeout_s
-        target = 0.9 * self.altitude_m
-        while (self.tm.altitude_m or 0.0) < target:
-            if self.clock() > deadline:
-                raise Aborted(f"did not reach {self.altitude_m:g} m within "
-                              f"{self.o.takeoff_timeout_s:g} s")
-            self._check_vehicle()
-            self._pump(self.period_s)  # PX4 climbs on the stream; ArduPilot on its takeoff
-        self.airborne, self.airborne_t = True, self.tm.position_t
-        self._event("airborne", f"at {self.tm.altitude_m:.2f} m")
+            self.link.request_param(timeout_param)
+            self._pump_until(lambda: timeout_param in self.tm.params, 0.5)
+        self._check_setpoint_timeout(timeout_param)
 
     # --- the mission loop ---------------------------------------------------------------------
 
@@ -391,12 +242,15 @@ class Flight:
         period = self.period_s
         next_t = self.clock()
         lost_since: float | None = None
-        goal = _GoalWatch(self.o.goal_hold_s, self.ctl.goal_tolerance_m, self.o.goal_speed_m_s)
+        goal = _GoalWatch(self.o.goal_hold_s, self.o.goal_tolerance_m or self.ctl.goal_tolerance_m,
+                          self.o.goal_speed_m_s)
         laps = _LapCounter(self._cycle)
         last_cell: int | None = None
         self.streaming = False  # from here every setpoint is the loop's own
         last_tick = -math.inf
         locked = False  # the ticks' phase follows the fixes' (see _phase_step)
+        stalled_at: float | None = None  # when the watchdog stopped the vehicle (on_stall hold)
+        stall_text = ""
         while True:
             self._pump_to(next_t, stream=False)
             if last_tick - self._fix_rx < period and self._fix_rx <= last_tick:
@@ -420,9 +274,23 @@ class Flight:
             else:
                 cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
             ok = cmd.status in ("ok", "goal") and not blind
-            sent = self._send_command(cmd) if ok else self._send_hover()
+            check = self._monitor(cmd, fixes) if ok and self.o.fixes == "mavlink" else None
+            target = None
+            if ok and stalled_at is None:
+                target = self._approach(cmd, fixes)
+                sent = self._send_target(*target) if target is not None else \
+                    self._send_command(cmd)
+            else:
+                sent = self._send_hover()
             if not blind:  # the log's control steps are Controller.step calls (replay --check)
-                self._record(now, fixes, ages, velocity, cmd, sent)
+                self._record(now, fixes, ages, velocity, cmd, sent,
+                             target[0] if target is not None else None, check)
+            stall = self.stalls.update(now, cmd.cell if ok else None)
+            if stall is not None:
+                stall_text = stall.text
+                stalled_at = self._stalled(stall_text, now)
+            if stalled_at is not None and now - stalled_at > self.o.stall_patience_s:
+                raise Aborted(f"{stall_text}: held {self.o.stall_patience_s:g} s, abort")
             if (window := self.loop.tick(now, now - due, self.clock() - now)) is not None \
                     and self.rec is not None:
                 self.rec.event(time.time_ns(), "loop", window)
@@ -448,9 +316,67 @@ class Flight:
                 self._event("failsafe", f"fixes back after {now - lost_since:.1f} s: resuming")
                 lost_since = None
             speed = math.hypot(*self._velocity_or_zero(now))
-            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None, speed):
+            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None):
                 return "goal reached"
             self._show(cmd, ages, speed)
+
+    def _approach(self, cmd: Command, fixes: dict[int, tuple[float, float]]
+                  ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+        """The final approach's setpoint this tick, as (position, velocity) in local NED, or
+        None when the certified field flies (see lpmav.approach)."""
+        if self.approach is None or self.tm.position_ned is None or self.table.order != 1:
+            return None
+        was = self.approach.active
+        sp = self.approach.step(cmd.cell, self._goal_fix(cmd, fixes), self.period_s)
+        if sp is None:
+            if was:
+                self._event("approach", "final approach ended: the certified field flies")
+            self._target_ned = None
+            return None
+        n, e, _ = self.tm.position_ned
+        dn, de = frames.mission_velocity_to_ned(sp.target_rel, self.o.origin)
+        new = (n + dn, e + de)
+        if self._target_ned is None:
+            self._event("approach", f"final approach: position target at the goal, "
+                        f"{math.hypot(*sp.target_rel) + sp.reference_m:.2f} m away")
+            self._target_ned = new
+        else:  # smooth the fix noise out of the target (the target itself hardly moves)
+            a = min(1.0, self.period_s / TARGET_SMOOTHING_S)
+            t = self._target_ned
+            self._target_ned = (t[0] + a * (new[0] - t[0]), t[1] + a * (new[1] - t[1]))
+        vn, ve = frames.mission_velocity_to_ned(sp.velocity, self.o.origin)
+        return ((self._target_ned[0], self._target_ned[1], -self.altitude_m), (vn, ve, 0.0))
+
+    def _send_target(self, p_ned: tuple[float, float, float],
+                     v_ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        self.link.position_setpoint(self._boot_ms(), p_ned, v_ned)
+        self.sent_setpoints += 1
+        self._last_stream = self.clock()
+        return v_ned
+
+    def _monitor(self, cmd: Command, fixes: dict[int, tuple[float, float]]) -> Check | None:
+        """The certificate monitor's check this tick; warns once per cell over its margin."""
+        check = self.monitor.check(cmd.cell, fixes)
+        if check is not None and (self.worst_residual is None
+                                  or check.residual_m > self.worst_residual.residual_m):
+            self.worst_residual = check
+        if self.monitor.first_excess(check):
+            assert check is not None
+            self._event("monitor", f"cell {check.cell}: the landmarks are {check.residual_m:.2f} m "
+                        f"from the table's layout (best rigid fit of {check.landmarks}), beyond "
+                        f"its certified margin {check.margin_m:.2f} m: the certificate does not "
+                        "cover this world", "warning")
+        return check
+
+    def _stalled(self, text: str, now: float) -> float | None:
+        """The watchdog fired: say so and act per --on-stall; returns when holding began."""
+        action = self.o.on_stall
+        if action == "land":
+            raise Aborted(f"{text}: landing", recover=True)
+        what = {"hold": f"holding; abort in {self.o.stall_patience_s:g} s",
+                "continue": "continuing (--on-stall continue)"}[action]
+        self._event("stall", f"{text}: {what}", "warning")
+        return now if action == "hold" else None
 
     def _goal_fix(self, cmd: Command, fixes: dict[int, tuple[float, float]]
                   ) -> tuple[float, float] | None:
@@ -527,8 +453,9 @@ class Flight:
         if self.tm.rebooted is not None:
             raise Aborted(f"the autopilot rebooted ({self.tm.rebooted}): abort; not commanding "
                           "it any more", recover=False)
-        if now - self.tm.heartbeat_t > self.o.heartbeat_timeout_s:
-            raise Aborted(f"heartbeat lost for {now - self.tm.heartbeat_t:.1f} s: abort")
+        if now - self.tm.alive_t > self.o.link_timeout_s:
+            raise Aborted(f"link lost: nothing from the autopilot for "
+                          f"{now - self.tm.alive_t:.1f} s: abort")
         want = guided_mode(self.tm.flavor)
         if self.flying and not self.tm.armed:  # before the mode: a reboot also changes the mode
             raise Aborted(f"the vehicle disarmed unexpectedly (mode {self.tm.mode})",
@@ -541,43 +468,6 @@ class Flight:
         if (self.airborne and self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
                 and self.tm.landed_state_t > self.airborne_t):
             raise Aborted("the vehicle landed unexpectedly", recover=False)
-
-    def _finish(self, reason: str) -> Outcome:
-        assert self.tm.flavor is not None
-        self._event("done", reason)
-        if self.o.on_goal == "land":
-            self._land()
-            return Outcome(0, reason + "; landed")
-        self.streaming = True  # hover until the holding mode takes over
-        self._request_mode(hold_mode(self.tm.flavor), self.o.start_attempts)
-        self.streaming = False
-        return Outcome(0, reason + f"; holding in {self.tm.mode}")
-
-    def _recover(self, *, land: bool | None = None) -> None:
-        """Abort: hover, switch to the holding mode, and land if the operator asked."""
-        assert self.tm.flavor is not None
-        try:
-            self.streaming = True
-            self._pump(3 * self.period_s)
-            self._request_mode(hold_mode(self.tm.flavor), self.o.start_attempts)
-            self.streaming = False
-            if land if land is not None else self.o.on_abort == "land":
-                self._land()
-        except Aborted as e:
-            self.say(f"warning: recovery incomplete: {e.reason}")
-
-    def _land(self) -> None:
-        self.airborne = False  # landing is now expected
-        self.streaming = False
-        self._event("land", "landing")
-        self._command_until(mav.MAV_CMD_NAV_LAND, self.link.land,
-                            lambda: self.tm.mode == "LAND" or not self.tm.armed)
-        self._pump_until(lambda: self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
-                         or not self.tm.armed, self.o.land_timeout_s)
-        if self.tm.armed and self.tm.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
-            self.say(f"warning: not landed after {self.o.land_timeout_s:g} s")
-        else:
-            self._event("landed", "landed" + ("" if self.tm.armed else " and disarmed"))
 
     # --- messages -----------------------------------------------------------------------------
 
@@ -596,6 +486,8 @@ class Flight:
             if now - self.last_heartbeat_sent >= 1.0:
                 self.link.heartbeat()
                 self.last_heartbeat_sent = now
+            if now - self._streams_asked >= STREAM_RETRY_S and self._streams:
+                self._request_streams(now)
             if stream and self.streaming and now - self._last_stream >= self.period_s:
                 self._send_hover()
             left = deadline - now
@@ -603,49 +495,19 @@ class Flight:
                 return
             self.link.wait_readable(min(left, 0.05 if stop is None else 0.0002))
 
+    def _request_streams(self, now: float, *, everything: bool = False) -> None:
+        """Ask for the telemetry the loop needs; afterwards again for any not heard for
+        STREAM_RETRY_S (over a lossy link a SET_MESSAGE_INTERVAL or its effect may be lost,
+        and ArduPilot's SERIAL1 sends no LOCAL_POSITION_NED unless asked)."""
+        self._streams_asked = now
+        for name, (msg_id, hz) in self._streams.items():
+            if everything or now - self.tm.seen_t.get(name, -math.inf) > STREAM_RETRY_S:
+                self.link.set_message_interval(msg_id, hz)
+
     def _pump_until(self, done: Callable[[], bool], timeout_s: float) -> None:
         deadline = self.clock() + timeout_s
         while not done() and self.clock() < deadline:
             self._pump(min(0.05, self.period_s))
-
-    def _command_ack(self, command: int, send: Callable[[], None], *,
-                     accept_failure: bool = False, timeout_s: float = 1.5) -> int | None:
-        """Send a command and wait for its COMMAND_ACK; returns the result (None: no ack)."""
-        self.tm.acks.pop(command, None)
-        send()
-        self._pump_until(lambda: command in self.tm.acks, timeout_s)
-        result = self.tm.acks.get(command, (None, 0.0))[0]
-        if result not in (None, mav.MAV_RESULT_ACCEPTED) and not accept_failure:
-            why = self.tm.texts[-1] if self.tm.texts else ""
-            raise Aborted(f"command {_command(command)} refused ({_result(result)}) {why}".strip(),
-                          recover=self.flying)
-        return result
-
-    def _command_until(self, command: int, send: Callable[[], None], done: Callable[[], bool],
-                       *, attempts: int = 5, timeout_s: float = 0.5) -> None:
-        """Send a command until it is answered or its effect shows (``done``): over a lossy link
-        the command or its COMMAND_ACK may be lost (MAVSDK likewise retries after 0.5 s). A
-        refused first try raises; a refused retry only if the effect does not show, since an
-        earlier try may have been obeyed (ArduPilot refuses a second takeoff once climbing)."""
-        for attempt in range(attempts):
-            result = self._command_ack(command, send, accept_failure=attempt > 0,
-                                       timeout_s=timeout_s)
-            if result == mav.MAV_RESULT_ACCEPTED or done():
-                return
-            if result is not None:
-                self._pump_until(done, 1.0)
-                if done():
-                    return
-                why = self.tm.texts[-1] if self.tm.texts else ""
-                raise Aborted(f"command {_command(command)} refused ({_result(result)}) "
-                              f"{why}".strip(), recover=self.flying)
-
-    def _disarmed_on_ground(self) -> bool:
-        return not self.tm.armed and not self._climbing()
-
-    def _climbing(self) -> bool:
-        return (self.tm.altitude_m or 0.0) > 0.05 or self.tm.landed_state in (
-            mav.MAV_LANDED_STATE_TAKEOFF, mav.MAV_LANDED_STATE_IN_AIR)
 
     def _handle_all(self) -> None:
         now = self.clock()
@@ -653,97 +515,19 @@ class Flight:
             self._handle(msg, now)
 
     def _handle(self, msg: Any, now: float) -> None:
-        kind = msg.get_type()
-        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if self.tm.flavor is None:
-            if kind == "HEARTBEAT" and flavor_of(msg) is not None and (
-                    self.o.sysid is None or src == self.o.sysid) and (
-                    self.o.compid is None or comp == self.o.compid):
-                self.tm.flavor = flavor_of(msg)
-                self.tm.sysid, self.tm.compid = src, comp
-                self.fix_source = self.o.fix_source or (src, comp)
-            else:
-                if kind == "HEARTBEAT" and flavor_of(msg) is not None:
-                    self.link.reject("heartbeat of an autopilot other than --sysid/--compid")
-                return
-        if kind == "LANDING_TARGET":
-            if (src, comp) == self.fix_source:
-                self._fix(msg, now)
-            else:
-                self.link.reject(FIX_NOT_FROM_SOURCE)
-            return
-        if src != self.tm.sysid or comp != self.tm.compid:
-            self.link.reject("from another system or component")
-            return
-        if kind == "HEARTBEAT":
-            if flavor_of(msg) == self.tm.flavor:
-                self._heartbeat(msg, now)
-            else:
-                self.link.reject("heartbeat of another autopilot type from the autopilot's ids")
-        elif kind == "LOCAL_POSITION_NED":
-            # judge the values before the time: an absurd message must not move the clock
-            why = _absurd_position(msg)
-            if why is not None:
-                self.link.reject(why)
-            elif self._newer(msg, kind):
-                self._position(msg, now)
-        elif kind == "ATTITUDE":
-            if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
-                self.link.reject("non-finite ATTITUDE")
-            elif self._newer(msg, kind):
-                self.tm.attitude = (msg.roll, msg.pitch, msg.yaw)
-        elif kind == "EXTENDED_SYS_STATE":
-            self.tm.landed_state, self.tm.landed_state_t = msg.landed_state, now
-        elif kind == "COMMAND_ACK":
-            if self._for_us(msg):
-                self.tm.acks[msg.command] = (msg.result, now)
-            else:
-                self.link.reject("COMMAND_ACK addressed to another system")
-        elif kind == "PARAM_VALUE":
-            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
-            if name and math.isfinite(msg.param_value):
-                self.tm.params[name] = float(msg.param_value)
-        elif kind == "STATUSTEXT":
-            text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
-            self.tm.texts.append(text)
-            self.tm.text_count += 1
-            del self.tm.texts[:-20]
-            self._event("autopilot", text, "warning" if msg.severity <= 4 else "info")
-
-    def _heartbeat(self, msg: Any, now: float) -> None:
-        assert self.tm.flavor is not None
-        mode = mode_name(self.tm.flavor, msg.custom_mode)
-        armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-        if self.tm.heartbeats and (mode != self.tm.mode or armed != self.tm.armed):
-            self._event("vehicle", f"mode {mode}, {'armed' if armed else 'disarmed'}")
-        self.tm.mode, self.tm.armed = mode, armed
-        self.tm.heartbeat_t = now
-        self.tm.heartbeats += 1
-
-    def _position(self, msg: Any, now: float) -> None:
-        self.tm.position_ned = (msg.x, msg.y, msg.z)
-        self.tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
-        self.tm.position_t = now
-        self._record_state(now)
-
-    def _for_us(self, ack: Any) -> bool:
-        """A COMMAND_ACK for us, or for everyone (MAVLink 1 acks carry no target: 0)."""
-        system, component = getattr(ack, "target_system", 0), getattr(ack, "target_component", 0)
-        return system in (0, self.link.mav.srcSystem) and component in (
-            0, self.link.mav.srcComponent)
-
-    def _newer(self, msg: Any, kind: str) -> bool:
-        """Telemetry newer than what is held (by time since boot); notes a reboot when that
-        time goes back by more than reordering could explain."""
-        ms, last = int(msg.time_boot_ms), self.tm.boot_ms.get(kind)
-        if last is not None and ms < last - REBOOT_BACKSTEP_MS and self.tm.rebooted is None:
-            self.tm.rebooted = f"its time since boot went back from {last / 1000:.1f} s to " \
-                               f"{ms / 1000:.1f} s"
-        elif last is not None and ms <= last:
-            self.link.reject("telemetry out of order or repeated")
-            return False
-        self.tm.boot_ms[kind] = ms
-        return True
+        """One message through the vehicle's filters (lpmav.vehicle); acts on what it says."""
+        u = self.vehicle.handle(msg, now)
+        for reason in u.rejects:
+            self.link.reject(reason)
+        if u.first_contact:
+            self.fix_source = self.o.fix_source or (self.tm.sysid, self.tm.compid)
+            self.vehicle.fix_source = self.fix_source
+        for kind, text, level in u.events:
+            self._event(kind, text, level)
+        if u.position:
+            self._record_state(now)
+        if u.fix is not None:
+            self._fix(u.fix, now)
 
     def _fix(self, msg: Any, now: float) -> None:
         yaw = self.tm.attitude[2] if self.tm.attitude is not None else None
@@ -808,12 +592,16 @@ class Flight:
 
     def _record(self, now: float, fixes: dict[int, tuple[float, float]], ages: dict[int, float],
                 velocity: tuple[float, float] | None, cmd: Command,
-                sent: tuple[float, float, float]) -> None:
+                sent: tuple[float, float, float], target: tuple[float, float, float] | None,
+                check: Check | None) -> None:
         if self.rec is None:
             return
         t = time.time_ns()
         self.rec.fixes(t, fixes, ages)
-        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent)
+        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent,
+                         target=target)
+        if check is not None:
+            self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks)
 
     def _record_state(self, now: float) -> None:
         if self.rec is None or self.tm.position_ned is None:
@@ -841,27 +629,23 @@ class Flight:
         return int((self.clock() - self.started) * 1000)
 
 
-def _absurd_position(msg: Any) -> str | None:
-    """Why a LOCAL_POSITION_NED cannot be an indoor vehicle's, or None when it can."""
-    values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-    if not all(math.isfinite(v) for v in values):
-        return "non-finite LOCAL_POSITION_NED"
-    if max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > MAX_SPEED_M_S:
-        return "absurd LOCAL_POSITION_NED"
-    return None
-
-
 class _GoalWatch:
     """Decides "goal reached": the goal landmark's fix, averaged over the last ``hold_s``, lies
-    within ``tolerance_m`` of the vehicle, which has stayed slower than ``speed_m_s`` meanwhile.
+    within ``tolerance_m`` of the vehicle, which has moved slower than ``speed_m_s`` meanwhile.
 
     The average, not every single fix: with fix noise near the tolerance (0.1 m per axis) a
     vehicle sitting on the goal sees single fixes outside it most of the time, and waiting for
-    ``hold_s`` of consecutive fixes within it would never end.
+    ``hold_s`` of consecutive fixes within it would never end. The speed is judged from the
+    fixes too (the mean of the window's second half against its first half): PX4 SIH's velocity
+    estimate reads up to 0.8 m/s while its position estimate holds within 0.1 m, and a vehicle
+    that does move shows it in its fixes.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
-    >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0), 0.0) for t in range(12)][-3:]
+    >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
     [False, True, True]
+    >>> w = _GoalWatch(1.0, 0.1, 0.15)  # passing over the goal at 0.3 m/s
+    >>> any(w.update(t / 10, (0.3 - 0.03 * t, 0.0)) for t in range(21))
+    False
     """
 
     def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
@@ -869,9 +653,9 @@ class _GoalWatch:
         self.since: float | None = None
         self.window: deque[tuple[float, float, float]] = deque()
 
-    def update(self, now: float, goal_fix: tuple[float, float] | None, speed: float) -> bool:
-        """One tick: the goal fix (None outside a goal cell or without fresh fixes), the speed."""
-        if goal_fix is None or speed >= self.speed_m_s:
+    def update(self, now: float, goal_fix: tuple[float, float] | None) -> bool:
+        """One tick: the goal fix (None outside a goal cell or without fresh fixes)."""
+        if goal_fix is None:
             self.since = None
             self.window.clear()
             return False
@@ -882,7 +666,17 @@ class _GoalWatch:
         n = len(self.window)
         east = sum(w[1] for w in self.window) / n
         north = sum(w[2] for w in self.window) / n
-        return now - self.since >= self.hold_s and math.hypot(east, north) <= self.tolerance_m
+        if now - self.since < self.hold_s or math.hypot(east, north) > self.tolerance_m:
+            return False
+        half = n // 2
+        first, second = list(self.window)[:half], list(self.window)[half:]
+        if not first:
+            return False
+        span = (sum(w[0] for w in second) / len(second)) - (sum(w[0] for w in first) / half)
+        moved = math.hypot(sum(w[1] for w in second) / len(second) - sum(w[1] for w in first)
+                           / half, sum(w[2] for w in second) / len(second)
+                           - sum(w[2] for w in first) / half)
+        return span > 0 and moved / span < self.speed_m_s
 
 
 class _LapCounter:
@@ -905,13 +699,3 @@ class _LapCounter:
         return counted and self.steps % self.n == 0
 
 
-def _result(result: int | None) -> str:
-    if result is None:
-        return "no answer"
-    entry = mav.enums["MAV_RESULT"].get(result)
-    return entry.name.replace("MAV_RESULT_", "") if entry else str(result)
-
-
-def _command(command: int) -> str:
-    entry = mav.enums["MAV_CMD"].get(command)
-    return entry.name.replace("MAV_CMD_", "") if entry else str(command)
