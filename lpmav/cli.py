@@ -1,15 +1,19 @@
+# PYTHON_ARGCOMPLETE_OK  (argcomplete's marker: `lpmav` completes in shells that enable it)
 """The ``lpmav`` command: argparse, printing and exit statuses. The only module that prints."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import logging
+import os
 import signal
 import statistics
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from . import __version__
 from .errors import LpmavError, PlanInfeasible, UsageError
@@ -31,7 +35,15 @@ exit status: 0 every start reached the goal (or finished a patrol lap) safely, 1
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    with _closed_pipes_are_quiet():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = _parser()
+    if "_ARGCOMPLETE" in os.environ:  # only when the shell asks for completions (argcomplete)
+        import argcomplete
+        argcomplete.autocomplete(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING,
                         format="%(levelname)s: %(name)s: %(message)s")
@@ -48,6 +60,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _error("interrupted")
         return 130
+
+
+class _PipeSafe:
+    """A text stream whose reader may go away (``lpmav replay --check x | head``): the first
+    write or flush that meets a closed pipe points the file descriptor at /dev/null (so the
+    interpreter's own flush at exit is quiet too) and drops everything after it. The command
+    goes on: a flight must not stop because its output was piped into ``head``."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream, self.broken = stream, False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            with self._guard():
+                return self._stream.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            with self._guard():
+                self._stream.flush()
+
+    @contextlib.contextmanager
+    def _guard(self) -> Iterator[None]:
+        try:
+            yield
+        except OSError as e:
+            if not isinstance(e, BrokenPipeError) and e.errno != errno.EPIPE:
+                raise
+            self.broken = True
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self._stream.fileno())
+                os.close(devnull)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _closed_pipes_are_quiet() -> Iterator[None]:
+    """stdout and stderr as ``_PipeSafe`` streams for the length of one command."""
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        sys.stdout, sys.stderr = saved
 
 
 def _error(text: str) -> None:
@@ -70,7 +130,8 @@ def _parser() -> argparse.ArgumentParser:
         epilog="example:\n  lpmav demo            # plan, start the mock autopilot, fly, log\n"
                "  lpmav plan missions/office.yaml --plot office.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--version", action="version", version=f"lpmav {__version__}")
+    p.add_argument("--version", action=_VersionAction, nargs=0,
+                   help="print lpmav's version and the versions of the formats it reads and writes")
     p.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     sub = p.add_subparsers(title="commands", metavar="COMMAND")
     _plan_parser(sub)
@@ -78,6 +139,28 @@ def _parser() -> argparse.ArgumentParser:
     for extra in _EXTRA_PARSERS:
         extra(sub)
     return p
+
+
+#: The mission file format this lpmav reads (mission.md; ``lpmav: 1``, checked by mission.parse).
+MISSION_FORMAT = 1
+
+
+def version_text() -> str:
+    """What ``lpmav --version`` prints: the program and the file formats it reads and writes."""
+    from .gains import FORMAT as GAINS_FORMAT
+    from .log import FORMAT as LOG_FORMAT
+    return (f"lpmav {__version__}\nmission format {MISSION_FORMAT} (lpmav: {MISSION_FORMAT})\n"
+            f"gain table format {GAINS_FORMAT} (lpmav_gains: {GAINS_FORMAT})\n"
+            f"log format {LOG_FORMAT} (MCAP metadata 'lpmav', key format)")
+
+
+class _VersionAction(argparse.Action):
+    """``--version``; the formats are imported only when asked for."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_text())
+        parser.exit(0)
 
 
 def _plan_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -214,6 +297,7 @@ _REPLAY_EXAMPLE = """\
 example:
   lpmav replay lpmav-20260101-120000.mcap --check
   lpmav replay sim.mcap --plot sim.png --csv sim.csv
+  lpmav replay flight-*.mcap --check | head     # several logs, one summary each
 exit status: 0 ok (with --check: every command identical), 1 --check found a difference,
 2 the log cannot be read"""
 
@@ -225,7 +309,8 @@ def _replay_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
                         "controller from the stored gain table on the recorded inputs and "
                         "compares every command.", epilog=_REPLAY_EXAMPLE,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
-    sp.add_argument("log", type=Path, metavar="LOG.mcap")
+    sp.add_argument("logs", type=Path, nargs="+", metavar="LOG.mcap",
+                    help="one log or several (each is summarised, and checked with --check)")
     sp.add_argument("--check", action="store_true", help="re-run the controller on the recorded "
                     "inputs; exit 1 unless every command is identical")
     sp.add_argument("--plot", type=Path, metavar="PNG",
@@ -236,15 +321,32 @@ def _replay_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    """Each log in turn; a log that cannot be read is one error line, and the others still run.
+    Exit status: the worst of the logs' (2 unreadable, 1 --check found a difference, 0 ok)."""
     from . import replay
-    progress = _Progress(f"reading {args.log.name}")
-    try:
-        text, status = replay.report(args.log, check_commands=args.check, plot_path=args.plot,
-                                     csv_path=args.csv, progress=progress)
-    finally:
-        progress.close()
-    print(text)
-    return status
+    if len(args.logs) > 1 and (args.plot is not None or args.csv is not None):
+        option = "--plot" if args.plot is not None else "--csv"
+        raise UsageError(f"{option} writes one file for one log; got {len(args.logs)} logs: "
+                         "replay them one at a time (or leave out --plot and --csv)")
+    worst = 0
+    for k, path in enumerate(args.logs):
+        if k:
+            print()
+        progress = _Progress(f"reading {path.name}")
+        try:
+            text, status = replay.report(path, check_commands=args.check, plot_path=args.plot,
+                                         csv_path=args.csv, progress=progress)
+        except LpmavError as e:
+            if len(args.logs) == 1 or args.debug:
+                raise
+            _error(str(e))
+            worst = max(worst, e.exit_status)
+            continue
+        finally:
+            progress.close()
+        print(text, flush=True)
+        worst = max(worst, status)
+    return worst
 
 
 _EXTRA_PARSERS: list = [_fly_parser, _demo_parser, _replay_parser]  # type: ignore[type-arg]
@@ -342,7 +444,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         progress.close()
     out = args.output or args.mission.with_name(f"{m.name}.gains.json")
     gains.save(result.table, out)
-    for w in result.warnings:
+    for w in plan_warnings(result):
         print(f"warning: {w}", file=sys.stderr)
     if args.plot is not None:
         from .plot import plan_figure
@@ -370,13 +472,22 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
     if exits:
         longest, slow = max(exits)
         print(f"longest certified time to leave a cell: {longest:.1f} s (cell {slow})")
-    stalled = [c.id for c in cells if c.margins and c.margins.progress_m is not None
-               and c.S_l > -1e-6]
-    if stalled:
-        print(f"warning: cells {stalled[:10]} have S_l = 0: no guaranteed progress to their exit; "
-              "raise controller.w_l or lower controller.c_v", file=sys.stderr)
     print(f"wrote {out}" + (f" and {args.plot}" if args.plot else "")
           + (f"; cells in {args.export_cells}" if args.export_cells else ""))
+
+
+def plan_warnings(result: object) -> list[str]:
+    """Everything ``plan`` and ``demo`` warn about: the planner's warnings, then the cells that
+    make no certified progress (S_l = 0: a vehicle there may hover without a word)."""
+    from .plan import PlanResult
+    assert isinstance(result, PlanResult)
+    stalled = [c.id for c in result.table.cells if c.margins and c.margins.progress_m is not None
+               and c.S_l > -1e-6]
+    out = list(result.warnings)
+    if stalled:
+        out.append(f"cells {stalled[:10]} have S_l = 0: no guaranteed progress to their exit; "
+                   "raise controller.w_l or lower controller.c_v")
+    return out
 
 
 def _wall(c: object) -> float:
@@ -555,6 +666,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .plot import plan_figure
     plan_figure(result.table, out / f"{m.name}.cells.png")
     print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")
+    for w in plan_warnings(result):
+        print(f"    warning: {w}", file=sys.stderr)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

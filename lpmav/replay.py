@@ -657,15 +657,45 @@ def _difference(name: str, a: object, b: object) -> float:
 
 # --- CSV --------------------------------------------------------------------------------------
 
+#: Columns of ``--csv``: units in the names (``_m``, ``_m_s``, ``_m_s2``, ``_deg``, ``_s``), east
+#: before north everywhere. ``u_*`` is the law's raw output: m/s for order 1 (``CSV_COLUMNS``),
+#: m/s^2 for order 2 (``CSV_COLUMNS_ORDER2``).
 CSV_COLUMNS = (
-    "run", "step", "t_s", "cell", "status", "u_east", "u_north", "cmd_v_east", "cmd_v_north",
-    "cmd_a_east", "cmd_a_north", "exit_distance_m", "sent_v_north", "sent_v_east",
-    "sent_v_down", "fixes", "state_t_s", "east", "north", "up", "v_east", "v_north", "v_up",
-    "roll", "pitch", "yaw", "mode", "armed")
+    "run", "step", "t_s", "cell", "status", "u_east_m_s", "u_north_m_s", "cmd_v_east_m_s",
+    "cmd_v_north_m_s", "cmd_a_east_m_s2", "cmd_a_north_m_s2", "exit_distance_m",
+    "sent_v_east_m_s", "sent_v_north_m_s", "sent_v_up_m_s", "fixes", "state_t_s", "east_m",
+    "north_m", "up_m", "v_east_m_s", "v_north_m_s", "v_up_m_s", "roll_deg", "pitch_deg",
+    "heading_deg", "mode", "armed")
+CSV_COLUMNS_ORDER2 = ("run", "step", "t_s", "cell", "status", "u_east_m_s2", "u_north_m_s2",
+                      *CSV_COLUMNS[7:])
+
+
+def csv_columns(flight: Flight) -> tuple[str, ...]:
+    """The header of ``flight``'s CSV (the unit of ``u`` follows the table's order)."""
+    return CSV_COLUMNS_ORDER2 if flight.table is not None and flight.table.order == 2 \
+        else CSV_COLUMNS
+
+
+def _g(x: float | None) -> str:
+    """A number as ``%.6g``; empty for an unknown one (None or NaN telemetry).
+
+    >>> _g(0.8500000000000001), _g(-1.25e-7), _g(math.nan), _g(None)
+    ('0.85', '-1.25e-07', '', '')
+    """
+    return "" if x is None or x != x else f"{x:.6g}"
+
+
+def _attitude_deg(flu: Vec3) -> tuple[str, str, str]:
+    """The log's FLU attitude (rad; yaw counter-clockwise from mission east) as roll and pitch in
+    MAVLink's sense (right wing down, nose up positive) and heading (clockwise from mission
+    north, as the mock's truth.csv ``yaw_deg``), degrees."""
+    roll, pitch, yaw = flu
+    heading = None if yaw != yaw else (90.0 - math.degrees(yaw) + 180.0) % 360.0 - 180.0
+    return _g(math.degrees(roll)), _g(-math.degrees(pitch)), _g(heading)
 
 
 def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
-    """One row per control step, with the latest state of its run (columns: ``CSV_COLUMNS``)."""
+    """One row per control step, with the latest state of its run (columns: ``csv_columns``)."""
     latest: dict[int, StateRecord] = {}
     states = iter(flight.states)
     pending = next(states, None)
@@ -677,12 +707,14 @@ def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
         t0 = first[c.run]
         cmd, s = c.command, latest.get(c.run)
         state: tuple[object, ...] = (
-            ((s.t_ns - t0) * _NS, *s.position, *s.velocity, *s.attitude, s.mode, int(s.armed))
-            if s is not None else ("",) * 12)
-        yield (c.run, c.step, (c.t_ns - t0) * _NS, "" if cmd.cell is None else cmd.cell,
-               cmd.status, *cmd.u, *cmd.velocity, *(cmd.accel or ("", "")),
-               "" if cmd.exit_distance_m is None else cmd.exit_distance_m,
-               *(c.sent or ("", "", "")), len(c.fixes), *state)
+            (_g((s.t_ns - t0) * _NS), *map(_g, s.position), *map(_g, s.velocity),
+             *_attitude_deg(s.attitude), s.mode, int(s.armed)) if s is not None else ("",) * 12)
+        # the setpoint as sent: the vehicle's local frame (NED on the wire), here east, north, up
+        sent = (_g(c.sent[1]), _g(c.sent[0]), _g(-c.sent[2])) if c.sent else ("", "", "")
+        yield (c.run, c.step, _g((c.t_ns - t0) * _NS), "" if cmd.cell is None else cmd.cell,
+               cmd.status, *map(_g, cmd.u), *map(_g, cmd.velocity),
+               *(map(_g, cmd.accel) if cmd.accel else ("", "")), _g(cmd.exit_distance_m),
+               *sent, len(c.fixes), *state)
 
 
 def write_csv(flight: Flight, path: str | Path) -> int:
@@ -691,7 +723,7 @@ def write_csv(flight: Flight, path: str | Path) -> int:
     try:
         with open(path, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
-            w.writerow(CSV_COLUMNS)
+            w.writerow(csv_columns(flight))
             n = 0
             for row in csv_rows(flight):
                 w.writerow(row)

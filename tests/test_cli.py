@@ -60,3 +60,88 @@ def test_onboard_path_does_not_import_scipy_or_shapely(module):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "", f"{module} imports {out.stdout.strip()}"
+
+
+def test_version_names_the_formats_this_lpmav_reads(capsys):
+    """``--version`` prints the file formats, and the one it gives for missions is the one the
+    loader accepts (the next is refused)."""
+    from lpmav import __version__, gains, log, mission
+    with pytest.raises(SystemExit) as done:
+        cli.main(["--version"])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == f"lpmav {__version__}"
+    assert f"gain table format {gains.FORMAT}" in out and f"log format {log.FORMAT}" in out
+    n = int(out.split("mission format ")[1].split()[0])
+    square = {"lpmav": n, "name": "v", "map": {"boundary": [[0, 0], [4, 0], [4, 4], [0, 4]]},
+              "objective": {"goal": [2, 2]}, "vehicle": {"order": 1, "max_speed": 1.0}}
+    mission.parse(square)
+    with pytest.raises(mission.MissionError, match="format version"):
+        mission.parse({**square, "lpmav": n + 1})
+
+
+def _table(tmp_path):
+    out = tmp_path / "building.gains.json"
+    assert cli.main(["plan", "missions/building.yaml", "-o", str(out), "-q"]) == 0
+    return out
+
+
+def test_a_closed_pipe_ends_no_command_in_a_traceback(tmp_path):
+    """``lpmav replay --check x | head -1``: the reader goes away after one line."""
+    table = _table(tmp_path)
+    logs = []
+    for k in range(3):
+        logs.append(tmp_path / f"sim{k}.mcap")
+        assert cli.main(["sim", str(table), "--starts", "8", "-q", "--log", str(logs[-1])]) == 0
+    for argv in (["replay", *map(str, logs), "--check"], ["plan", "--help"], ["--version"],
+                 ["sim", str(table), "--starts", "40"]):
+        p = subprocess.Popen([sys.executable, "-m", "lpmav", *argv], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE)
+        assert p.stdout is not None and p.stdout.readline()
+        p.stdout.close()  # as head does
+        _, err = p.communicate(timeout=120)
+        assert b"Traceback" not in err and b"BrokenPipe" not in err, (argv, err.decode())
+        assert p.returncode == 0, (argv, err.decode())
+
+
+def test_replay_takes_several_logs_and_refuses_one_plot_for_many(tmp_path, capsys):
+    table = _table(tmp_path)
+    logs = [tmp_path / "a.mcap", tmp_path / "b.mcap"]
+    for path in logs:
+        assert cli.main(["sim", str(table), "--starts", "4", "-q", "--log", str(path)]) == 0
+    capsys.readouterr()
+    assert cli.main(["replay", *map(str, logs), "--check"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("every command identical") == 2 and "a.mcap:" in out and "b.mcap:" in out
+    assert cli.main(["replay", *map(str, logs), "--plot", str(tmp_path / "p.png")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --plot writes one file for one log")
+    assert cli.main(["replay", str(logs[0]), str(tmp_path / "none.mcap")]) == 2
+    captured = capsys.readouterr()
+    assert "a.mcap:" in captured.out and captured.err.startswith("error: none.mcap")
+
+
+def test_plan_warnings_include_cells_without_progress():
+    """What ``demo`` prints too: a cell with S_l = 0 would otherwise hover without a word."""
+    from lpmav import mission, plan
+    m = mission.parse({"lpmav": 1, "name": "w", "map": {"boundary": [[0, 0], [6, 0], [6, 4],
+                                                                     [0, 4]]},
+                       "objective": {"goal": [6, 4]},
+                       "vehicle": {"order": 1, "max_speed": 1.0}}, source="w.yaml")
+    warnings = cli.plan_warnings(plan.plan(m))
+    assert any("vehicle.clearance is 0" in w for w in warnings)
+
+
+def test_completion_is_offered_by_argcomplete(tmp_path):
+    """With argcomplete's environment (what ``register-python-argcomplete lpmav`` sets up), the
+    shell gets the commands and each command's options."""
+    import os
+    env = {**os.environ, "_ARGCOMPLETE": "1", "_ARGCOMPLETE_IFS": "\n", "COMP_LINE": "lpmav re",
+           "COMP_POINT": "8", "_ARGCOMPLETE_COMP_WORDBREAKS": " "}
+    out = tmp_path / "completions"
+    env["_ARGCOMPLETE_STDOUT_FILENAME"] = str(out)
+    subprocess.run([sys.executable, "-m", "lpmav"], env=env, timeout=60, capture_output=True)
+    assert out.read_text().split() == ["replay"]
+    env.update(COMP_LINE="lpmav replay x.mcap --c", COMP_POINT="23")
+    subprocess.run([sys.executable, "-m", "lpmav"], env=env, timeout=60, capture_output=True)
+    assert set(out.read_text().split()) == {"--check", "--csv"}

@@ -233,9 +233,49 @@ def test_csv_has_one_row_per_step_with_the_latest_state(flown: Flown, tmp_path: 
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == list(replay.CSV_COLUMNS) and len(rows) == 400
     assert [r["cell"] for r in rows] == ["" if c is None else str(c) for c in flown.cells]
-    assert float(rows[5]["east"]) == flown.positions[5][0]
+    assert float(rows[5]["east_m"]) == pytest.approx(flown.positions[5][0], rel=1e-5)
+    assert float(rows[5]["north_m"]) == pytest.approx(flown.positions[5][1], rel=1e-5)
     assert float(rows[5]["t_s"]) == pytest.approx(0.25)
-    assert rows[STALE[0]]["status"] == "stale" and rows[SILENT[0]]["sent_v_north"] == ""
+    assert rows[STALE[0]]["status"] == "stale" and rows[SILENT[0]]["sent_v_north_m_s"] == ""
+
+
+def test_csv_names_units_and_keeps_east_before_north(flown: Flown, tmp_path: Path) -> None:
+    """Every numeric column carries its unit; the setpoint sent (NED on the wire) comes out as
+    east, north, up like every other vector; numbers have at most 6 significant digits."""
+    out = tmp_path / "f.csv"
+    replay.write_csv(replay.read(flown.path), out)
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    header = list(rows[0])
+    unitless = {"run", "step", "cell", "status", "fixes", "mode", "armed"}
+    assert all(c in unitless or c.endswith(("_m", "_m_s", "_m_s2", "_deg", "_s")) for c in header)
+    for a, b in (("east", "north"), ("north", "up")):  # every vector in one order
+        for i, name in enumerate(header):
+            if a in name and name.replace(a, b) in header:
+                assert i < header.index(name.replace(a, b)), name
+    r = rows[5]
+    # fly() sends (v_north, v_east, v_down) = (cmd north, cmd east, 0)
+    assert r["sent_v_east_m_s"] == r["cmd_v_east_m_s"] and r["sent_v_north_m_s"] == r["cmd_v_north_m_s"]
+    assert float(r["sent_v_up_m_s"]) == 0.0
+    numbers = [v for row in rows for k, v in row.items() if k not in unitless and v]
+    digits = [len(v.lstrip("-").split("e")[0].replace(".", "").lstrip("0")) for v in numbers]
+    assert numbers and max(digits) <= 6
+    assert float(r["heading_deg"]) == pytest.approx(90.0)  # FLU yaw 0 = facing east
+
+
+def test_csv_of_an_order_2_flight_gives_u_in_m_s2(tmp_path: Path) -> None:
+    t = table(2)
+    rec = log.Recorder(tmp_path / "o2.mcap", t, period_s=0.05, start_ns=T0,
+                       clock=lambda: T0, metadata={})
+    ctl = Controller(t, 0.05)
+    p = (1.0, 1.0)
+    cmd = ctl.step({i: (q[0] - p[0], q[1] - p[1]) for i, q in enumerate(t.landmarks)}, (0.0, 0.0))
+    rec.control(T0, {}, (0.0, 0.0), cmd, None)
+    rec.close("done")
+    out = tmp_path / "o2.csv"
+    assert replay.write_csv(replay.read(tmp_path / "o2.mcap"), out) == 1
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == list(replay.CSV_COLUMNS_ORDER2) and "u_east_m_s2" in header
 
 
 def test_plot_writes_a_png(flown: Flown, tmp_path: Path) -> None:
