@@ -446,15 +446,17 @@ def cmd_plan(args: argparse.Namespace) -> int:
     gains.save(result.table, out)
     for w in plan_warnings(result):
         print(f"warning: {w}", file=sys.stderr)
+    pictures: list[Path] = []
     if args.plot is not None:
         from .plot import plan_figure
-        plan_figure(result.table, args.plot)
+        pictures = plan_figure(result.table, args.plot)
     if not args.quiet:
-        _plan_report(result, out, time.perf_counter() - started, args)
+        _plan_report(result, out, time.perf_counter() - started, args, pictures)
     return 0
 
 
-def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Namespace) -> None:
+def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Namespace,
+                 pictures: Sequence[Path] = ()) -> None:
     from .plan import PlanResult
     assert isinstance(result, PlanResult)
     t, cells = result.timings, result.table.cells
@@ -472,7 +474,7 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
     if exits:
         longest, slow = max(exits)
         print(f"longest certified time to leave a cell: {longest:.1f} s (cell {slow})")
-    print(f"wrote {out}" + (f" and {args.plot}" if args.plot else "")
+    print(f"wrote {out}" + "".join(f" and {p}" for p in pictures)
           + (f"; cells in {args.export_cells}" if args.export_cells else ""))
 
 
@@ -537,7 +539,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from .plot import sim_figure
         sim_figure(table, world.cells, [(r.p, r.success) for r in runs], args.plot,
-                   title=f"{table.mission} in {world.name}: {len(ok)}/{len(runs)}",
+                   title=f"{table.mission} ({args.gains.name}) in world {world.name}: "
+                   f"{len(ok)} of {len(runs)} starts {what}",
                    goal=world.goal)
     if args.log is not None:
         from . import simlog
@@ -664,8 +667,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     world = out / f"{m.name}.world.yaml"
     _write_yaml(world, plan.export_cells(m, decompose(m)))
     from .plot import plan_figure
-    plan_figure(result.table, out / f"{m.name}.cells.png")
-    print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")
+    pictures = plan_figure(result.table, out / f"{m.name}.cells.png")
+    print(f"    {len(result.table.cells)} cells -> {table_path}, picture "
+          + " and ".join(map(str, pictures)))
     for w in plan_warnings(result):
         print(f"    warning: {w}", file=sys.stderr)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
