@@ -103,7 +103,7 @@ class _PipeSafe:
 def _closed_pipes_are_quiet() -> Iterator[None]:
     """stdout and stderr as ``_PipeSafe`` streams for the length of one command."""
     saved = sys.stdout, sys.stderr
-    sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)  # type: ignore[assignment]
+    sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)
     try:
         yield
     finally:

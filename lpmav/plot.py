@@ -141,9 +141,9 @@ def _points_per_metre(ax: Axes) -> float:
     """The axes' scale at the figure's saved size, once its layout is final."""
     ax.apply_aspect()
     box = ax.get_position()
-    fig_w, fig_h = ax.figure.get_size_inches()
+    fig_w, fig_h = ax.figure.get_size_inches()  # type: ignore[union-attr]  # a Figure here
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
-    return 72.0 * min(box.width * fig_w / (x1 - x0), box.height * fig_h / (y1 - y0))
+    return 72.0 * float(min(box.width * fig_w / (x1 - x0), box.height * fig_h / (y1 - y0)))
 
 
 def number(ax: Axes, cells: Sequence[Poly], *, smallest: float = _FONT_MIN) -> int:

@@ -682,7 +682,7 @@ def _g(x: float | None) -> str:
     >>> _g(0.8500000000000001), _g(-1.25e-7), _g(math.nan), _g(None)
     ('0.85', '-1.25e-07', '', '')
     """
-    return "" if x is None or x != x else f"{x:.6g}"
+    return "" if x is None or math.isnan(x) else f"{x:.6g}"
 
 
 def _attitude_deg(flu: Vec3) -> tuple[str, str, str]:
@@ -690,7 +690,7 @@ def _attitude_deg(flu: Vec3) -> tuple[str, str, str]:
     MAVLink's sense (right wing down, nose up positive) and heading (clockwise from mission
     north, as the mock's truth.csv ``yaw_deg``), degrees."""
     roll, pitch, yaw = flu
-    heading = None if yaw != yaw else (90.0 - math.degrees(yaw) + 180.0) % 360.0 - 180.0
+    heading = None if math.isnan(yaw) else (90.0 - math.degrees(yaw) + 180.0) % 360.0 - 180.0
     return _g(math.degrees(roll)), _g(-math.degrees(pitch)), _g(heading)
 
 

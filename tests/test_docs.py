@@ -115,7 +115,7 @@ def _slug(heading: str) -> str:
 
 def _anchors(path: Path) -> set[str]:
     return {_slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", path.read_text(encoding="utf-8"),
-                                                   re.M)}
+                                                   re.MULTILINE)}
 
 
 @pytest.mark.parametrize("page", [ROOT / "README.md", *sorted(DOCS.glob("*.md"))],
@@ -138,7 +138,7 @@ def _examples() -> dict[str, str]:
     out = {}
     for page in sorted(DOCS.glob("*.md")):
         text = page.read_text(encoding="utf-8")
-        for indent, block in re.findall(r"^( *)```yaml\n(.*?)^ *```", text, re.S | re.M):
+        for indent, block in re.findall(r"^( *)```yaml\n(.*?)^ *```", text, re.DOTALL | re.MULTILINE):
             block = textwrap.dedent(block) if indent else block
             first = block.splitlines()[0]
             if first.startswith("# file: "):
@@ -168,7 +168,7 @@ def test_example_missions_plan_and_fly(name, tmp_path, capsys):
 
 
 def _js_reader() -> str:
-    blocks = re.findall(r"```js\n(.*?)```", _page("gains.md"), re.S)
+    blocks = re.findall(r"```js\n(.*?)```", _page("gains.md"), re.DOTALL)
     return next(b for b in blocks if "module.exports" in b)
 
 
@@ -219,8 +219,8 @@ def test_the_log_page_reader_runs(tmp_path):
     assert cli.main(["plan", str(ROOT / "missions" / "building.yaml"), "-o", str(table), "-q"]) == 0
     log = tmp_path / "lpmav-20260101-120000.mcap"
     assert cli.main(["sim", str(table), "--starts", "2", "-q", "--log", str(log)]) == 0
-    code = re.findall(r"```python\n(.*?)```", _page("log.md"), re.S)[-1]
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=60)
+    code = re.findall(r"```python\n(.*?)```", _page("log.md"), re.DOTALL)[-1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=60, check=False)
     assert out.returncode == 0, out.stderr
     assert len(out.stdout.splitlines()) > 10
