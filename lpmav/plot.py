@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +43,7 @@ _FAIL = "#e74c3c"
 _START = "#2c3e50"
 
 #: Cell numbers: largest and smallest legible size (points) on a figure at its saved size.
-_FONT_MAX, _FONT_MIN = 8.0, 5.0
+_FONT_MAX, _FONT_MIN = 10.0, 5.0
 #: Text box of an n-digit number at size f: about (0.62 n f) x (0.75 f) points.
 _DIGIT_W, _DIGIT_H = 0.62, 0.75
 
@@ -95,7 +96,7 @@ def _stalled(table: GainTable) -> set[int]:
 
 def _goal(ax: Axes, point: Point) -> Line2D:
     ax.plot([point[0]], [point[1]], marker="*", ms=15, color=_GOAL, mec="white", mew=0.6,
-            ls="none", zorder=7)
+            ls="none", zorder=11)  # above the markers that end at the goal
     return Line2D([], [], marker="*", ms=13, color=_GOAL, ls="none", label="goal")
 
 
@@ -160,9 +161,10 @@ def number(ax: Axes, cells: Sequence[Poly], *, smallest: float = _FONT_MIN) -> i
     return skipped
 
 
-def _legend_below(ax: Axes, handles: Sequence[Any], *, columns: int = 3) -> None:
+def _legend_below(ax: Axes, handles: Sequence[Any], *, columns: int = 3,
+                  fontsize: float = 8) -> None:
     ax.legend(handles=list(handles), loc="upper center", bbox_to_anchor=(0.5, -0.1),
-              ncol=min(columns, len(handles)), fontsize=8, frameon=False,
+              ncol=min(columns, len(handles)), fontsize=fontsize, frameon=False,
               handlelength=1.8, columnspacing=1.4)
 
 
@@ -256,8 +258,10 @@ def sim_figure(table: GainTable, cells: Sequence[Poly],
     if ok < len(trajectories):
         handles.append(Line2D([], [], color=_FAIL, label=f"run that failed "
                               f"({len(trajectories) - ok})"))
+    failed = ok < len(trajectories)
     handles += [Line2D([], [], marker="o", ms=4, color=_START, ls="none", label="start"),
-                Line2D([], [], marker="s", ms=4, color=_START, ls="none", label="end")]
+                Line2D([], [], marker="s", ms=4, color=_START, ls="none",
+                       label="end (red: where a failed run stopped)" if failed else "end")]
     if goal is not None:
         handles.append(_goal(ax, goal))
     ax.set_title(title or f"{table.mission}: {ok} of {len(trajectories)} runs succeeded",
@@ -321,7 +325,7 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
         controls, states, _, events = groups[run]
         lost |= _draw_run(ax, ax_v, ax_d, controls, states, events, goal, many, marks)
     handles += _run_handles(many, lost, marks)
-    ax.set_title(_flight_title(flight, summary), fontsize=10)
+    ax.set_title(_flight_title(flight, summary), fontsize=11)
     ax_v.set_ylabel("horizontal speed (m/s)")
     ax_d.set_ylabel("distance to the goal (m)" if goal is not None
                     else "distance to the exit face (m)")
@@ -333,10 +337,10 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
                     fontsize=8, loc="upper right")
     notes = _unmarked_warnings(flight)
     if notes:
-        fig.text(0.01, 0.005, "\n".join(notes), fontsize=7, color="#555555", va="bottom")
-    fig.tight_layout(rect=(0, 0.03 * len(notes), 1, 1))
+        fig.text(0.01, 0.005, "\n".join(notes), fontsize=8.5, color="#555555", va="bottom")
+    fig.tight_layout(rect=(0, 0.035 * len(notes), 1, 1))
     number(ax, cells)
-    _legend_below(ax, handles)
+    _legend_below(ax, handles, fontsize=9.5)
     _save(fig, path, 110)
 
 
@@ -365,12 +369,13 @@ def _unmarked_warnings(flight: Flight) -> list[str]:
     connect): named under the figure, not drawn on the path."""
     seen: dict[str, str] = {}
     for e in flight.events:
-        if e.level == "warning" and _mark(e) is None and e.kind not in ("rejected", "end"):
+        if e.level == "warning" and _mark(e) is None and e.kind not in ("rejected", "end", "status",
+                                                                        "cell"):
             seen.setdefault(e.kind, e.text)
     out = []
-    for kind, text in list(seen.items())[:3]:
-        line = f"note ({kind}, not drawn): {text}"
-        out.append(line if len(line) <= 240 else line[:237] + "...")
+    for kind, text in list(seen.items())[:3]:  # wrapped to the figure's width, two lines at most
+        out += textwrap.wrap(f"note ({kind}, not drawn): {text}", 170, max_lines=2,
+                             subsequent_indent="    ")
     return out
 
 
