@@ -35,7 +35,7 @@ _WALL = "#222222"
 _CELL = "#9aa7b8"
 _FILL = "#f4f6f9"
 _CYCLE = "#dfe9f5"
-_STALLED = "#fde2c8"
+_MARKED = "#f1a9a0"
 _EXIT = "#d9822b"
 _GOAL = "#c0392b"
 _OK = "#27ae60"
@@ -52,14 +52,15 @@ Poly = Sequence[tuple[float, float]]
 
 # --- the floor plan ---------------------------------------------------------------------------
 
-def draw_cells(ax: Axes, cells: Sequence[Poly], table: GainTable, *,
-               arrows: bool = True) -> list[Any]:
-    """Cells, walls drawn heavy, exit arrows, the goal or the patrol cycle; axes in metres with
-    equal aspect. Returns the legend handles of what was drawn (numbers come later: ``number``)."""
+def draw_cells(ax: Axes, cells: Sequence[Poly], table: GainTable, *, arrows: bool = True,
+               marked: Sequence[int] = ()) -> list[Any]:
+    """Cells, walls drawn heavy, exit arrows, the goal or the patrol cycle, cells ``marked`` (a
+    failed plan's failing cells) in red; axes in metres with equal aspect. Returns the legend
+    handles of what was drawn (numbers come later: ``number``)."""
     cycle = set(table.objective.cycle) if isinstance(table.objective, PatrolObjective) else set()
-    stalled = _stalled(table)
+    red = set(marked)
     for c, poly in zip(table.cells, cells):
-        face = _STALLED if c.id in stalled else _CYCLE if c.id in cycle else _FILL
+        face = _MARKED if c.id in red else _CYCLE if c.id in cycle else _FILL
         ax.add_patch(MplPolygon(poly, closed=True, facecolor=face, edgecolor=_CELL, lw=0.6))
         n, nbr = len(poly), dict(c.neighbors)
         for k in range(n):
@@ -77,9 +78,9 @@ def draw_cells(ax: Axes, cells: Sequence[Poly], table: GainTable, *,
                           Patch(facecolor=_FILL, edgecolor=_CELL, label="cell (its number)")]
     if cycle:
         handles.append(Patch(facecolor=_CYCLE, edgecolor=_CELL, label="patrol cycle"))
-    if stalled:
-        handles.append(Patch(facecolor=_STALLED, edgecolor=_CELL,
-                             label="no certified progress (S_l = 0)"))
+    if red:
+        handles.append(Patch(facecolor=_MARKED, edgecolor=_CELL,
+                             label="cell that fails (see the error)"))
     if arrows and any(isinstance(c.exit, FaceExit) for c in table.cells):
         handles.append(Line2D([], [], color=_EXIT, ls="none", marker=r"$\rightarrow$", ms=14,
                               label="exit: the face a cell leaves by"))
@@ -87,11 +88,6 @@ def draw_cells(ax: Axes, cells: Sequence[Poly], table: GainTable, *,
         handles.append(_goal(ax, table.objective.point))
     _metres(ax, cells)
     return handles
-
-
-def _stalled(table: GainTable) -> set[int]:
-    """Cells with an exit face whose law makes no certified progress toward it (S_l = 0)."""
-    return {c.id for c in table.cells if isinstance(c.exit, FaceExit) and c.S_l > -1e-6}
 
 
 def _goal(ax: Axes, point: Point) -> Line2D:
@@ -190,18 +186,19 @@ def numbers_path(path: str | Path) -> Path:
     return p.with_name(f"{p.stem}.numbers{p.suffix or '.png'}")
 
 
-def plan_figure(table: GainTable, path: str | Path, *, title: str = "") -> list[Path]:
-    """The decomposed floor plan with cell numbers, exits and objective. When some cells are
-    too small for a legible number, also writes ``numbers_path(path)`` with all of them.
-    Returns the files written."""
+def plan_figure(table: GainTable, path: str | Path, *, title: str = "",
+                marked: Sequence[int] = ()) -> list[Path]:
+    """The decomposed floor plan with cell numbers, exits and objective; cells ``marked`` (a
+    failed plan's failing cells) in red. When some cells are too small for a legible number,
+    also writes ``numbers_path(path)`` with all of them. Returns the files written."""
     cells = [c.vertices for c in table.cells]
     fig, ax = plt.subplots(figsize=_figure_size(cells))
-    handles = draw_cells(ax, cells, table)
+    handles = draw_cells(ax, cells, table, marked=marked)
     what = (f"goal at ({table.objective.point[0]:g}, {table.objective.point[1]:g})"
             if isinstance(table.objective, GoalObjective)
             else f"patrol of {len(table.objective.cycle)} cells")
-    stalled = _stalled(table)
-    result = (f"{len(stalled)} cell(s) without certified progress" if stalled
+    # a table that was written passed the progress floor (lp.md): every cell certified
+    result = (f"{len(marked)} cell(s) fail: no table written" if marked
               else "every cell certified to reach its exit")
     ax.set_title(title or f"{table.mission}: plan of {len(table.cells)} cells, "
                  f"{len(table.landmarks)} landmarks, {what}\n{result}", fontsize=10)
@@ -212,14 +209,14 @@ def plan_figure(table: GainTable, path: str | Path, *, title: str = "") -> list[
         full = numbers_path(path)
         handles.append(Line2D([], [], ls="none", label=f"{skipped} cells too small to number "
                               f"here: see {full.name}"))
-        numbers_figure(table, full)
+        numbers_figure(table, full, marked=marked)
         written.append(full)
     _legend_below(ax, handles)
     _save(fig, path, 130)
     return written
 
 
-def numbers_figure(table: GainTable, path: str | Path) -> None:
+def numbers_figure(table: GainTable, path: str | Path, *, marked: Sequence[int] = ()) -> None:
     """Every cell numbered, at a size that fits the smallest cell (the figure grows, up to 60
     inches; beyond that the smallest numbers are drawn down to 2 points)."""
     cells = [c.vertices for c in table.cells]
@@ -228,7 +225,7 @@ def numbers_figure(table: GainTable, path: str | Path) -> None:
     span = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1]), 1e-9))
     width_in = min(60.0, max(8.0, need * span / 72.0 * 1.15))
     fig, ax = plt.subplots(figsize=_figure_size(cells, width_in))
-    handles = draw_cells(ax, cells, table, arrows=False)
+    handles = draw_cells(ax, cells, table, arrows=False, marked=marked)
     ax.set_title(f"{table.mission}: every cell numbered ({len(cells)} cells)", fontsize=10)
     fig.tight_layout()
     number(ax, cells, smallest=2.0)

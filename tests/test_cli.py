@@ -121,15 +121,15 @@ def test_replay_takes_several_logs_and_refuses_one_plot_for_many(tmp_path, capsy
     assert "a.mcap:" in captured.out and captured.err.startswith("error: none.mcap")
 
 
-def test_plan_warnings_include_cells_without_progress():
-    """What ``demo`` prints too: a cell with S_l = 0 would otherwise hover without a word."""
+def test_plan_messages_are_what_demo_prints_too():
+    """``plan`` and ``demo`` print the same notes and warnings (demo used to hide them)."""
     from lpmav import mission, plan
     m = mission.parse({"lpmav": 1, "name": "w", "map": {"boundary": [[0, 0], [6, 0], [6, 4],
                                                                      [0, 4]]},
                        "objective": {"goal": [6, 4]},
                        "vehicle": {"order": 1, "max_speed": 1.0}}, source="w.yaml")
-    warnings = cli.plan_warnings(plan.plan(m))
-    assert any("vehicle.clearance is 0" in w for w in warnings)
+    lines = cli.plan_messages(plan.plan(m))
+    assert any(line.startswith("warning: vehicle.clearance is 0") for line in lines)
 
 
 def test_completion_is_offered_by_argcomplete(tmp_path):
