@@ -147,7 +147,7 @@ def _examples() -> dict[str, str]:
 
 
 def test_the_mission_page_has_the_examples_it_promises():
-    assert {"room.yaml", "loop.yaml", "lroom.yaml", "lroom.world.yaml"} <= set(_examples())
+    assert {"room.yaml", "loop.yaml", "corridor.yaml", "corridor.world.yaml"} <= set(_examples())
 
 
 @pytest.mark.parametrize("name", sorted(k for k in _examples() if ".world." not in k))
