@@ -288,6 +288,13 @@ def _mark(e: EventRecord) -> _Mark | None:
         if e.level == "warning":
             return _Mark("x", _GOAL, "failsafe: hover (fixes stale or lost)")
         return _Mark("+", _OK, "fixes back: resumed", 9.0)
+    if e.kind == "monitor" and e.level == "warning":
+        return _Mark("d", "#8e44ad",
+                     "monitor: landmarks off by more than the margin")
+    if e.kind == "stall":
+        return _Mark("h", "#d35400", "watchdog: stayed past the certified exit time", 9.0)
+    if e.kind == "approach" and e.text.startswith("final approach:"):
+        return _Mark(">", "#16a085", "final approach began")
     return {"airborne": _Mark("^", "#2980b9", "airborne after takeoff"),
             "land": _Mark("v", "#2980b9", "landing started"),
             "landed": _Mark("v", _START, "landed"),
@@ -322,6 +329,8 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
         controls, states, _, events = groups[run]
         lost |= _draw_run(ax, ax_v, ax_d, controls, states, events, goal, many, marks)
     handles += _run_handles(many, lost, marks)
+    if flight.monitor:
+        _draw_monitor(ax_d, flight)
     ax.set_title(_flight_title(flight, summary), fontsize=11)
     ax_v.set_ylabel("horizontal speed (m/s)")
     ax_d.set_ylabel("distance to the goal (m)" if goal is not None
@@ -335,10 +344,30 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
     notes = _unmarked_warnings(flight)
     if notes:
         fig.text(0.01, 0.005, "\n".join(notes), fontsize=8.5, color="#555555", va="bottom")
-    fig.tight_layout(rect=(0, 0.035 * len(notes), 1, 1))
+    # the legend spans the figure's width below the panels, the notes below it
+    columns = 4
+    rows = -(-len(handles) // columns)
+    legend_h, notes_h = 0.035 * rows + 0.01, 0.03 * len(notes)
+    fig.tight_layout(rect=(0, legend_h + notes_h, 1, 1))
     number(ax, cells)
-    _legend_below(ax, handles, fontsize=9.5)
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, notes_h), ncol=columns,
+               fontsize=9.5, frameon=False, handlelength=1.8, columnspacing=1.6)
     _save(fig, path, 110)
+
+
+def _draw_monitor(ax_d: Any, flight: Flight) -> None:
+    """The certificate monitor (lpmav fly with landmark fixes): how far the cell's observed
+    landmarks are from the table's layout, against the cell's certified margin, on a right axis."""
+    t0 = min(timestamps(flight.controls, flight.states, flight.events))
+    tm = [(m[0] - t0) * 1e-9 for m in flight.monitor]
+    ax_m = ax_d.twinx()
+    ax_m.plot(tm, [m[2] for m in flight.monitor], lw=0.8, color="#8e44ad",
+              label="landmark layout residual (m, right)")
+    ax_m.plot(tm, [m[3] if m[3] is not None else math.nan for m in flight.monitor], lw=0.8,
+              ls=":", color="#8e44ad", label="the cell's certified margin (m, right)")
+    ax_m.set_ylabel("monitor (m)", color="#8e44ad")
+    ax_m.set_ylim(bottom=0)
+    ax_m.legend(fontsize=7.5, loc="upper right")
 
 
 def _flight_title(flight: Flight, summary: Summary) -> str:
