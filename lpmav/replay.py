@@ -54,6 +54,7 @@ class ControlRecord:
     velocity: Fix | None
     command: Command
     sent: Vec3 | None  # (v_north, v_east, v_down) m/s
+    target: Vec3 | None = None  # final approach: the position target (p_north, p_east, p_down) m
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,7 +197,9 @@ def _control(c: _Collector, t: int, d: dict[str, Any]) -> None:
         fixes=tuple((int(k), (float(v[0]), float(v[1]))) for k, v in inputs["fixes"].items()),
         velocity=_pair(inputs["velocity"]), command=command,
         sent=None if sent is None else (float(sent["v_north"]), float(sent["v_east"]),
-                                        float(sent["v_down"]))))
+                                        float(sent["v_down"])),
+        target=None if sent is None or "p_north" not in sent else (
+            float(sent["p_north"]), float(sent["p_east"]), float(sent["p_down"]))))
 
 
 def _state(c: _Collector, t: int, d: dict[str, Any]) -> None:
@@ -692,7 +695,8 @@ def _difference(name: str, a: object, b: object) -> float:
 CSV_COLUMNS = (
     "run", "step", "t_s", "cell", "status", "u_east_m_s", "u_north_m_s", "cmd_v_east_m_s",
     "cmd_v_north_m_s", "cmd_a_east_m_s2", "cmd_a_north_m_s2", "exit_distance_m",
-    "sent_v_east_m_s", "sent_v_north_m_s", "sent_v_up_m_s", "fixes", "state_t_s", "east_m",
+    "sent_v_east_m_s", "sent_v_north_m_s", "sent_v_up_m_s", "target_east_m", "target_north_m",
+    "target_up_m", "fixes", "state_t_s", "east_m",
     "north_m", "up_m", "v_east_m_s", "v_north_m_s", "v_up_m_s", "roll_deg", "pitch_deg",
     "heading_deg", "mode", "armed")
 CSV_COLUMNS_ORDER2 = ("run", "step", "t_s", "cell", "status", "u_east_m_s2", "u_north_m_s2",
@@ -740,10 +744,12 @@ def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
              *_attitude_deg(s.attitude), s.mode, int(s.armed)) if s is not None else ("",) * 12)
         # the setpoint as sent: the vehicle's local frame (NED on the wire), here east, north, up
         sent = (_g(c.sent[1]), _g(c.sent[0]), _g(-c.sent[2])) if c.sent else ("", "", "")
+        target = ((_g(c.target[1]), _g(c.target[0]), _g(-c.target[2])) if c.target
+                  else ("", "", ""))
         yield (c.run, c.step, _g((c.t_ns - t0) * _NS), "" if cmd.cell is None else cmd.cell,
                cmd.status, *map(_g, cmd.u), *map(_g, cmd.velocity),
                *(map(_g, cmd.accel) if cmd.accel else ("", "")), _g(cmd.exit_distance_m),
-               *sent, len(c.fixes), *state)
+               *sent, *target, len(c.fixes), *state)
 
 
 def write_csv(flight: Flight, path: str | Path) -> int:

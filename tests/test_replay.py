@@ -329,3 +329,22 @@ def test_not_a_log(tmp_path: Path) -> None:
         with pytest.raises(LogError) as e:
             replay.read(path)
         assert str(e.value).startswith(message) and e.value.exit_status == 2
+
+
+def test_csv_gives_the_final_approach_target_east_north_up(tmp_path: Path) -> None:
+    """A setpoint with a position target (NED on the wire) comes out as target_east/north/up."""
+    t = table()
+    rec = log.Recorder(tmp_path / "a.mcap", t, period_s=0.05, start_ns=T0, clock=lambda: T0,
+                       metadata={})
+    cmd = Controller(t, 0.05).step({i: (q[0] - 1.0, q[1] - 1.0) for i, q in enumerate(t.landmarks)})
+    rec.control(T0, {}, None, cmd, (0.1, 0.2, 0.0), target=(3.0, 4.0, -1.5))
+    rec.control(T0 + DT, {}, None, cmd, (0.1, 0.2, 0.0))
+    rec.close("done")
+    out = tmp_path / "a.csv"
+    replay.write_csv(replay.read(tmp_path / "a.mcap"), out)
+    with open(out, newline="") as f:
+        first, second = list(csv.DictReader(f))
+    assert (first["target_east_m"], first["target_north_m"], first["target_up_m"]) == \
+        ("4", "3", "1.5")
+    assert (first["sent_v_east_m_s"], first["sent_v_north_m_s"]) == ("0.2", "0.1")
+    assert second["target_east_m"] == ""
