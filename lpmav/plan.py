@@ -13,7 +13,7 @@ from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width
 from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
-from .mission import Goal, Mission
+from .mission import Goal, Mission, Polygon
 from .parallel import Pool
 from .route import Routing, route
 
@@ -113,28 +113,61 @@ def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1,
     ``jobs > 1`` solves the LPs of a large map in that many processes (the results are the
     same). ``stage(name)`` is told when decomposition, routing and the LPs start.
     """
-    notes: list[str] = []
-    started = time.perf_counter()
     with Pool(jobs) as pool:
-        for round_ in range(REFINE_ROUNDS + 1):
-            pass_started = time.perf_counter()
-            try:
-                result = _plan_once(mission, progress, pool, stage,
-                                    refine=round_ < REFINE_ROUNDS)
-            except _Refine as r:
-                ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
-                at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
-                      else "the map's own cell sizes")
-                notes.append(f"re-planned with cells <= {r.size:.2g} m: {len(r.cells)} of "
-                             f"{r.n_cells} cells ({ids}) {r.why} at {at}")
-                mission = replace(mission, max_cell_size=r.size)
-                continue
-            except PlanInfeasible as e:
+        return _resplit(mission, progress, pool, stage)
+
+
+# --- re-splitting cells that fail (issue 14) ------------------------------------------------
+
+#: Auto cells whose LP fails are re-split (their pieces left unmerged) at most this many times.
+RESPLIT_ROUNDS = 3
+
+
+def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
+             stage: Stage | None) -> PlanResult:
+    """``_refined``, and where auto cells still fail, again with those cells' pieces unmerged
+    (smaller cells, more exits to choose from), keeping the regions of earlier rounds."""
+    unmerged: list[Polygon] = []
+    notes: list[str] = []
+    for round_ in range(RESPLIT_ROUNDS + 1):
+        failed: list[Polygon] = []
+        try:
+            result = _refined(mission, progress, pool, stage, unmerged,
+                              failed if round_ < RESPLIT_ROUNDS and mission.cells is None
+                              else None)
+        except PlanInfeasible as e:
+            if not failed:
                 e.notes = tuple(notes) + e.notes
                 raise
-            t = replace(result.timings, passes=round_ + 1,
-                        earlier_passes_s=pass_started - started)
-            return replace(result, timings=t, notes=tuple(notes) + result.notes)
+            notes.append(f"{len(failed)} auto cell(s) failed their LP: re-split and re-planned")
+            unmerged += failed
+            continue
+        return replace(result, notes=tuple(notes) + result.notes)
+    raise AssertionError("unreachable: the last round raises or returns")
+
+
+def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Stage | None,
+             unmerged: list[Polygon], failed: list[Polygon] | None) -> PlanResult:
+    notes: list[str] = []
+    started = time.perf_counter()
+    for round_ in range(REFINE_ROUNDS + 1):
+        pass_started = time.perf_counter()
+        try:
+            result = _plan_once(mission, progress, pool, stage, refine=round_ < REFINE_ROUNDS,
+                                unmerged=unmerged, failed=failed)
+        except _Refine as r:
+            ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
+            at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
+                  else "the map's own cell sizes")
+            notes.append(f"re-planned with cells <= {r.size:.2g} m: {len(r.cells)} of "
+                         f"{r.n_cells} cells ({ids}) {r.why} at {at}")
+            mission = replace(mission, max_cell_size=r.size)
+            continue
+        except PlanInfeasible as e:
+            e.notes = tuple(notes) + e.notes
+            raise
+        t = replace(result.timings, passes=round_ + 1, earlier_passes_s=pass_started - started)
+        return replace(result, timings=t, notes=tuple(notes) + result.notes)
     raise AssertionError("unreachable: the last pass does not refine")
 
 
@@ -147,11 +180,15 @@ class _Refine(Exception):
 
 
 def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
-               stage: Stage | None = None, *, refine: bool = True) -> PlanResult:
+               stage: Stage | None = None, *, refine: bool = True,
+               unmerged: list[Polygon] | None = None,
+               failed: list[Polygon] | None = None) -> PlanResult:
+    """One plan. ``unmerged``: regions of auto cells left unmerged; ``failed``, when given,
+    receives the polygons of the cells that fail before PlanInfeasible is raised."""
     t0 = time.perf_counter()
     if stage is not None:
         stage("decomposing")
-    dec = decompose(mission)
+    dec = decompose(mission, unmerged=unmerged or ())
     t1 = time.perf_counter()
     if stage is not None:
         stage("routing")
@@ -180,6 +217,8 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
                                                      for f in failures)
                        else "infeasible or without progress")
                 raise _Refine(size, tuple(f.cell for f in failures), len(dec.cells), why)
+        if failed is not None:
+            failed.extend(dec.cells[f.cell] for f in failures)
         raise PlanInfeasible(tuple(failures), n_cells=len(dec.cells),
                              layout=_layout(mission, dec, routing, exits),
                              summary=_summary(mission, params, dec, specs, exits, failures))
