@@ -264,9 +264,15 @@ def sim_figure(table: GainTable, cells: Sequence[Poly],
     ax.set_title(title or f"{table.mission}: {ok} of {len(trajectories)} runs succeeded",
                  fontsize=10)
     fig.tight_layout()
-    number(ax, cells)
+    _unnumbered_note(handles, number(ax, cells))
     _legend_below(ax, handles)
     _save(fig, path, 130)
+
+
+def _unnumbered_note(handles: list[Any], skipped: int) -> None:
+    if skipped:
+        handles.append(Line2D([], [], ls="none", label=f"{skipped} cells too small to number "
+                              "here: lpmav plan --plot numbers them all"))
 
 
 # --- a recorded run ---------------------------------------------------------------------------
@@ -346,10 +352,10 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
         fig.text(0.01, 0.005, "\n".join(notes), fontsize=8.5, color="#555555", va="bottom")
     # the legend spans the figure's width below the panels, the notes below it
     columns = 4
-    rows = -(-len(handles) // columns)
+    rows = -(-(len(handles) + 1) // columns)  # + 1: the note on unnumbered cells, if any
     legend_h, notes_h = 0.035 * rows + 0.01, 0.03 * len(notes)
     fig.tight_layout(rect=(0, legend_h + notes_h, 1, 1))
-    number(ax, cells)
+    _unnumbered_note(handles, number(ax, cells))
     fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, notes_h), ncol=columns,
                fontsize=9.5, frameon=False, handlelength=1.8, columnspacing=1.6)
     _save(fig, path, 110)
