@@ -233,3 +233,37 @@ def test_the_log_page_reader_runs(tmp_path):
                          text=True, timeout=60, check=False)
     assert out.returncode == 0, out.stderr
     assert len(out.stdout.splitlines()) > 10
+
+
+def _command_lines() -> list[tuple[str, str]]:
+    """(page, line) for every ``lpmav ...`` or ``python -m sitl_mock ...`` command in a shell
+    block of docs/ or the README, continuation lines joined."""
+    out = []
+    for page in [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]:
+        text = page.read_text(encoding="utf-8")
+        for block in re.findall(r"```(?:sh|bash)\n(.*?)```", text, re.DOTALL):
+            for line in block.replace("\\\n", " ").splitlines():
+                line = re.sub(r'"?\$\([^)]*\)"?', "FILE", line)  # a shell substitution
+                line = line.split(" #")[0].split(" | ")[0].strip()
+                if line.startswith(("lpmav ", "python -m sitl_mock ")):
+                    out.append((page.name, line))
+    return out
+
+
+def test_the_documented_commands_use_only_real_options():
+    """Every option in a documented command line is an option of that command."""
+    from sitl_mock.__main__ import build_parser
+    subs = _subparsers(cli._parser())
+    for page, line in _command_lines():
+        words = line.split()
+        if words[0] == "python":
+            parser, rest = build_parser(), words[3:]
+        else:
+            assert words[1] in subs or words[1].startswith("-"), (page, line)
+            parser, rest = (subs[words[1]], words[2:]) if words[1] in subs else \
+                (cli._parser(), words[1:])
+        known = set(_options(parser)) | {"-h", "--help"}
+        for word in rest:
+            if word.startswith("-") and not re.fullmatch(r"-[\d.,-]+", word):
+                assert word.split("=")[0] in known, f"{page}: {line!r}: no option {word}"
+    assert len(_command_lines()) > 30
