@@ -1,16 +1,20 @@
+# PYTHON_ARGCOMPLETE_OK  (argcomplete's marker: `lpmav` completes in shells that enable it)
 """The ``lpmav`` command: argparse, printing and exit statuses. The only module that prints."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import logging
 import math
+import os
 import signal
 import statistics
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from . import __version__
 from .errors import GainsError, LpmavError, PlanInfeasible, UsageError
@@ -35,7 +39,15 @@ exit status: 0 every start reached the goal (or finished a patrol lap) safely, 1
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    with _closed_pipes_are_quiet():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = _parser()
+    if "_ARGCOMPLETE" in os.environ:  # only when the shell asks for completions (argcomplete)
+        import argcomplete
+        argcomplete.autocomplete(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.WARNING,
                         format="%(levelname)s: %(name)s: %(message)s")
@@ -52,6 +64,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _error("interrupted")
         return 130
+
+
+class _PipeSafe:
+    """A text stream whose reader may go away (``lpmav replay --check x | head``): the first
+    write or flush that meets a closed pipe points the file descriptor at /dev/null (so the
+    interpreter's own flush at exit is quiet too) and drops everything after it. The command
+    goes on: a flight must not stop because its output was piped into ``head``."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream, self.broken = stream, False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            with self._guard():
+                return self._stream.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            with self._guard():
+                self._stream.flush()
+
+    @contextlib.contextmanager
+    def _guard(self) -> Iterator[None]:
+        try:
+            yield
+        except OSError as e:
+            if not isinstance(e, BrokenPipeError) and e.errno != errno.EPIPE:
+                raise
+            self.broken = True
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self._stream.fileno())
+                os.close(devnull)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _closed_pipes_are_quiet() -> Iterator[None]:
+    """stdout and stderr as ``_PipeSafe`` streams for the length of one command."""
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _PipeSafe(sys.stdout), _PipeSafe(sys.stderr)
+    try:
+        yield
+    finally:
+        sys.stdout, sys.stderr = saved
 
 
 def _error(text: str) -> None:
@@ -96,7 +156,8 @@ def _parser() -> argparse.ArgumentParser:
         epilog="example:\n  lpmav demo            # plan, start the mock autopilot, fly, log\n"
                "  lpmav plan missions/office.yaml --plot office.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--version", action="version", version=f"lpmav {__version__}")
+    p.add_argument("--version", action=_VersionAction, nargs=0,
+                   help="print lpmav's version and the versions of the formats it reads and writes")
     p.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     sub = p.add_subparsers(title="commands", metavar="COMMAND")
     _plan_parser(sub)
@@ -104,6 +165,28 @@ def _parser() -> argparse.ArgumentParser:
     for extra in _EXTRA_PARSERS:
         extra(sub)
     return p
+
+
+#: The mission file format this lpmav reads (mission.md; ``lpmav: 1``, checked by mission.parse).
+MISSION_FORMAT = 1
+
+
+def version_text() -> str:
+    """What ``lpmav --version`` prints: the program and the file formats it reads and writes."""
+    from .gains import FORMAT as GAINS_FORMAT
+    from .log import FORMAT as LOG_FORMAT
+    return (f"lpmav {__version__}\nmission format {MISSION_FORMAT} (lpmav: {MISSION_FORMAT})\n"
+            f"gain table format {GAINS_FORMAT} (lpmav_gains: {GAINS_FORMAT})\n"
+            f"log format {LOG_FORMAT} (MCAP metadata 'lpmav', key format)")
+
+
+class _VersionAction(argparse.Action):
+    """``--version``; the formats are imported only when asked for."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_text())
+        parser.exit(0)
 
 
 def _plan_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -258,6 +341,7 @@ _REPLAY_EXAMPLE = """\
 example:
   lpmav replay lpmav-20260101-120000.mcap --check
   lpmav replay sim.mcap --plot sim.png --csv sim.csv
+  lpmav replay flight-*.mcap --check | head     # several logs, one summary each
 exit status: 0 ok (with --check: every command identical), 1 --check found a difference,
 2 the log cannot be read"""
 
@@ -269,7 +353,8 @@ def _replay_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
                         "controller from the stored gain table on the recorded inputs and "
                         "compares every command.", epilog=_REPLAY_EXAMPLE,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
-    sp.add_argument("log", type=Path, metavar="LOG.mcap")
+    sp.add_argument("logs", type=Path, nargs="+", metavar="LOG.mcap",
+                    help="one log or several (each is summarised, and checked with --check)")
     sp.add_argument("--check", action="store_true", help="re-run the controller on the recorded "
                     "inputs; exit 1 unless every command is identical")
     sp.add_argument("--plot", type=Path, metavar="PNG",
@@ -280,15 +365,32 @@ def _replay_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    """Each log in turn; a log that cannot be read is one error line, and the others still run.
+    Exit status: the worst of the logs' (2 unreadable, 1 --check found a difference, 0 ok)."""
     from . import replay
-    progress = _Progress(f"reading {args.log.name}")
-    try:
-        text, status = replay.report(args.log, check_commands=args.check, plot_path=args.plot,
-                                     csv_path=args.csv, progress=progress)
-    finally:
-        progress.close()
-    print(text)
-    return status
+    if len(args.logs) > 1 and (args.plot is not None or args.csv is not None):
+        option = "--plot" if args.plot is not None else "--csv"
+        raise UsageError(f"{option} writes one file for one log; got {len(args.logs)} logs: "
+                         "replay them one at a time (or leave out --plot and --csv)")
+    worst = 0
+    for k, path in enumerate(args.logs):
+        if k:
+            print()
+        progress = _Progress(f"reading {path.name}")
+        try:
+            text, status = replay.report(path, check_commands=args.check, plot_path=args.plot,
+                                         csv_path=args.csv, progress=progress)
+        except LpmavError as e:
+            if len(args.logs) == 1 or args.debug:
+                raise
+            _error(str(e))
+            worst = max(worst, e.exit_status)
+            continue
+        finally:
+            progress.close()
+        print(text, flush=True)
+        worst = max(worst, status)
+    return worst
 
 
 # --- import -----------------------------------------------------------------------------------
@@ -551,15 +653,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
         _write_yaml(args.export_cells, plan.export_cells(m, result.decomposition))
     out = args.output or default_output(args.mission)
     gains.save(result.table, out)
-    for note in result.notes:
-        print(f"note: {note}", file=sys.stderr)
-    for w in result.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+    for line in plan_messages(result):
+        print(line, file=sys.stderr)
+    pictures: list[Path] = []
     if args.plot is not None:
         from .plot import plan_figure
-        plan_figure(result.table, args.plot)
+        pictures = plan_figure(result.table, args.plot)
     if not args.quiet:
-        _plan_report(result, out, time.perf_counter() - started, args)
+        _plan_report(result, out, time.perf_counter() - started, args, pictures)
     return 0
 
 
@@ -574,7 +675,8 @@ def default_output(mission_path: Path) -> Path:
     return mission_path.with_name(f"{name}.gains.json")
 
 
-def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Namespace) -> None:
+def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Namespace,
+                 pictures: Sequence[Path] = ()) -> None:
     from .gains import FaceExit
     from .plan import PlanResult
     assert isinstance(result, PlanResult)
@@ -626,8 +728,16 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
                   f"(vehicle.clearance {p.clearance:g} m) is then all that keeps a vehicle "
                   f"with fix errors off the walls. {raise_it[0].upper() + raise_it[1:]} or "
                   "smaller cells (map.max_cell_size) raise it")
-    print(f"wrote {out}" + (f" and {args.plot}" if args.plot else "")
+    print(f"wrote {out}" + "".join(f" and {p}" for p in pictures)
           + (f"; cells in {args.export_cells}" if args.export_cells else ""))
+
+
+def plan_messages(result: object) -> list[str]:
+    """What ``plan`` and ``demo`` tell the user beyond the report: the planner's notes (e.g. how
+    the auto cells were refined) and its warnings, one ``note:`` or ``warning:`` line each."""
+    from .plan import PlanResult
+    assert isinstance(result, PlanResult)
+    return [f"note: {n}" for n in result.notes] + [f"warning: {w}" for w in result.warnings]
 
 
 def _wall(c: object) -> float:
@@ -697,7 +807,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from .plot import sim_figure
         sim_figure(table, world.cells, [(r.p, r.success) for r in runs], args.plot,
-                   title=f"{table.mission} in {world.name}: {len(ok)}/{len(runs)}",
+                   title=f"{table.mission} ({args.gains.name}) in world {world.name}: "
+                   f"{len(ok)} of {len(runs)} starts {what}",
                    goal=world.goal)
     if args.log is not None:
         from . import simlog
@@ -848,8 +959,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     world = out / f"{m.name}.world.yaml"
     _write_yaml(world, plan.export_cells(m, result.decomposition))  # the table's cells
     from .plot import plan_figure
-    plan_figure(result.table, out / f"{m.name}.cells.png")
-    print(f"    {len(result.table.cells)} cells -> {table_path}, picture {out / (m.name + '.cells.png')}")
+    pictures = plan_figure(result.table, out / f"{m.name}.cells.png")
+    print(f"    {len(result.table.cells)} cells -> {table_path}, picture "
+          + " and ".join(map(str, pictures)))
+    for line in plan_messages(result):
+        print(f"    {line}", file=sys.stderr)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

@@ -12,10 +12,9 @@ from .errors import CellInfeasible, MissionError, NoProgress, PlanInfeasible, So
 from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width, routable
-from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
-                 solve_cells)
-from .parallel import Pool
+from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
 from .mission import Goal, Mission, Polygon
+from .parallel import Pool
 from .route import Routing, face_between, route
 
 log = logging.getLogger(__name__)
