@@ -11,7 +11,7 @@ Importing lpmav loads only the onboard path (no scipy, shapely or matplotlib).
 """
 __version__ = "0.1.0"
 
-from .control import Command, Controller  # noqa: E402
+from .onboard.control import Command, Controller  # noqa: E402
 from .errors import (CellInfeasible, GainsError, LinkError, LogError, LpmavError,  # noqa: E402
                      MissionError, PlanInfeasible, SolverError, UsageError)
 from .gains import CellGains, GainTable  # noqa: E402

@@ -174,7 +174,7 @@ MISSION_FORMAT = 1
 def version_text() -> str:
     """What ``lpmav --version`` prints: the program and the file formats it reads and writes."""
     from .gains import FORMAT as GAINS_FORMAT
-    from .log import FORMAT as LOG_FORMAT
+    from .log.recorder import FORMAT as LOG_FORMAT
     return (f"lpmav {__version__}\nmission format {MISSION_FORMAT} (lpmav: {MISSION_FORMAT})\n"
             f"gain table format {GAINS_FORMAT} (lpmav_gains: {GAINS_FORMAT})\n"
             f"log format {LOG_FORMAT} (MCAP metadata 'lpmav', key format)")
@@ -367,7 +367,7 @@ def _replay_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
 def cmd_replay(args: argparse.Namespace) -> int:
     """Each log in turn; a log that cannot be read is one error line, and the others still run.
     Exit status: the worst of the logs' (2 unreadable, 1 --check found a difference, 0 ok)."""
-    from . import replay
+    from .log import replay
     if len(args.logs) > 1 and (args.plot is not None or args.csv is not None):
         option = "--plot" if args.plot is not None else "--csv"
         raise UsageError(f"{option} writes one file for one log; got {len(args.logs)} logs: "
@@ -502,7 +502,7 @@ _EXTRA_PARSERS: list = [_fly_parser, _demo_parser, _replay_parser,  # type: igno
 
 
 def _origin(text: str) -> object:
-    from .frames import parse_origin
+    from .onboard.frames import parse_origin
     try:
         return parse_origin(text)
     except ValueError as e:
@@ -624,7 +624,8 @@ class _Progress:
 # --- plan -------------------------------------------------------------------------------------
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from . import gains, mission, plan
+    from . import gains, mission
+    from .plan import planner as plan
 
     started = time.perf_counter()
     m = mission.load(args.mission)
@@ -644,7 +645,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
                         title=f"{m.name}: {len(failing)} of {e.n_cells} cells fail (red)")
             e.notes += (f"the map with the failing cells marked: {args.plot}",)
         if args.export_cells is not None:  # the cells of the mission as written
-            from .geometry import decompose
+            from .plan.geometry import decompose
             _write_yaml(args.export_cells, plan.export_cells(m, decompose(m)))
         raise
     finally:
@@ -678,7 +679,7 @@ def default_output(mission_path: Path) -> Path:
 def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Namespace,
                  pictures: Sequence[Path] = ()) -> None:
     from .gains import FaceExit
-    from .plan import PlanResult
+    from .plan.planner import PlanResult
     assert isinstance(result, PlanResult)
     t, cells, p = result.timings, result.table.cells, result.table.params
     walls = [c.margins.wall_m for c in cells if c.margins and c.margins.wall_m is not None]
@@ -735,7 +736,7 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
 def plan_messages(result: object) -> list[str]:
     """What ``plan`` and ``demo`` tell the user beyond the report: the planner's notes (e.g. how
     the auto cells were refined) and its warnings, one ``note:`` or ``warning:`` line each."""
-    from .plan import PlanResult
+    from .plan.planner import PlanResult
     assert isinstance(result, PlanResult)
     return [f"note: {n}" for n in result.notes] + [f"warning: {w}" for w in result.warnings]
 
@@ -758,7 +759,8 @@ def _write_yaml(path: Path, data: object) -> None:
 # --- sim --------------------------------------------------------------------------------------
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from . import gains, mission, sim
+    from . import gains, mission
+    from .sim import closedloop as sim
 
     table = gains.load(args.gains)
     world = (sim.deformed_world(table, mission.load(args.world)) if args.world
@@ -811,7 +813,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
                    f"{len(ok)} of {len(runs)} starts {what}",
                    goal=world.goal)
     if args.log is not None:
-        from . import simlog
+        from .sim import simlog
         simlog.record_sim(args.log, table, world, runs, options, ["lpmav", *sys.argv[1:]])
     return 0 if len(ok) == len(runs) else 1
 
@@ -819,9 +821,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
 # --- fly --------------------------------------------------------------------------------------
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    from .fixgate import GateOptions
-    from .fly import Flight, FlyOptions
-    from .link import Link, check_url, key_file_exposed, read_signing_key
+    from .onboard.fixgate import GateOptions
+    from .onboard.fly import Flight, FlyOptions
+    from .onboard.link import Link, check_url, key_file_exposed, read_signing_key
 
     check_url(args.link)
     table = _load_gains(args.gains)
@@ -841,10 +843,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     recorder = None
     log_path = None
     if not args.no_log:
-        from . import log as flight_log
+        from .log import recorder as flight_log
         start_ns = time.time_ns()
         log_path = args.log or flight_log.default_path(start_ns)
-        from .control import GOAL_TOLERANCE_M, HYSTERESIS_M
+        from .onboard.control import GOAL_TOLERANCE_M, HYSTERESIS_M
         recorder = flight_log.Recorder(
             log_path, table, period_s=1.0 / args.rate, hysteresis_m=HYSTERESIS_M,
             goal_tolerance_m=GOAL_TOLERANCE_M, start_ns=start_ns,
@@ -945,7 +947,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import socket
     import subprocess
 
-    from . import gains, mission, plan
+    from . import gains, mission
+    from .plan import planner as plan
 
     shipped = Path(__file__).resolve().parent.parent / "missions"
     path = args.mission or shipped / "building.yaml"
@@ -992,7 +995,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"mock autopilot: {err.strip().splitlines()[-1]}", file=sys.stderr)
     picture = out / f"{m.name}.flight.png"
     try:
-        from . import replay
+        from .log import replay
         flight = replay.read(log_path)
         replay.plot(flight, picture)
         print(f"flight log {log_path} (open it in Foxglove, or: lpmav replay {log_path}); "

@@ -76,7 +76,7 @@ class Params:
 
 @dataclass(frozen=True, slots=True)
 class CellMargins:
-    """Certified margins (extra key ``margins``): see ``lpmav.lp.Margins``."""
+    """Certified margins (extra key ``margins``): see ``lpmav.plan.lp.Margins``."""
 
     wall_m: float | None
     progress_m: float | None

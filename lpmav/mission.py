@@ -1,7 +1,7 @@
 """Mission files (mission.md, format 1): values, a pure ``parse`` and a ``load`` that reads YAML.
 
 ``parse`` checks structure and types; the geometric checks (simple polygons, tiling, goal in the
-free space) are in ``lpmav.mapcheck`` and run from here, so every caller gets a fully checked
+free space) are in ``lpmav.plan.mapcheck`` and run from here, so every caller gets a fully checked
 mission. Positions are ENU metres in the mission frame.
 """
 from __future__ import annotations
@@ -172,9 +172,9 @@ def _one_line(text: str) -> str:
 def parse(data: object, *, source: str = "") -> Mission:
     """Check a mission given as plain data (what YAML produced). Raises MissionError.
 
-    Pure: tests call it with dicts. Runs the geometric checks of ``lpmav.mapcheck`` too.
+    Pure: tests call it with dicts. Runs the geometric checks of ``lpmav.plan.mapcheck`` too.
     """
-    from . import mapcheck  # shapely lives there; keep it out of import-time of this module
+    from .plan import mapcheck  # shapely lives there; keep it out of import-time of this module
 
     top = _mapping(data, "", source)
     _reject_unknown(top, _TOP_KEYS, "", source)

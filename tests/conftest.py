@@ -1,7 +1,7 @@
 """Named small missions, mission-file helpers, and an independent reading of lp.md for the tests.
 
 The missions are plain dicts (what YAML gives), so each test can mutate a copy. ``spec_lp`` is a
-test-only implementation of lp.md written from the spec text, not from ``lpmav.lp``: it
+test-only implementation of lp.md written from the spec text, not from ``lpmav.plan.lp``: it
 enumerates the vertices of the state polytope instead of dualising, so agreement between the two is
 evidence that both read the spec the same way.
 """

@@ -51,8 +51,8 @@ def test_missing_gain_table_is_one_error_line(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("error: none.gains.json")
 
 
-@pytest.mark.parametrize("module", ["lpmav.control", "lpmav.frames", "lpmav.gains",
-                                    "lpmav.link", "lpmav.fly", "lpmav.log"])
+@pytest.mark.parametrize("module", ["lpmav.onboard.control", "lpmav.onboard.frames", "lpmav.gains",
+                                    "lpmav.onboard.link", "lpmav.onboard.fly", "lpmav.log.recorder"])
 def test_onboard_path_does_not_import_scipy_or_shapely(module):
     """STYLE: the code that flies stays small; the planner's libraries stay on the ground."""
     code = (f"import sys, {module}; heavy = [m for m in ('scipy', 'shapely', 'matplotlib') "
@@ -65,7 +65,8 @@ def test_onboard_path_does_not_import_scipy_or_shapely(module):
 def test_version_names_the_formats_this_lpmav_reads(capsys):
     """``--version`` prints the file formats, and the one it gives for missions is the one the
     loader accepts (the next is refused)."""
-    from lpmav import __version__, gains, log, mission
+    from lpmav import __version__, gains, mission
+    from lpmav.log import recorder as log
     with pytest.raises(SystemExit) as done:
         cli.main(["--version"])
     assert done.value.code == 0
@@ -123,7 +124,8 @@ def test_replay_takes_several_logs_and_refuses_one_plot_for_many(tmp_path, capsy
 
 def test_plan_messages_are_what_demo_prints_too():
     """``plan`` and ``demo`` print the same notes and warnings (demo used to hide them)."""
-    from lpmav import mission, plan
+    from lpmav import mission
+    from lpmav.plan import planner as plan
     m = mission.parse({"lpmav": 1, "name": "w", "map": {"boundary": [[0, 0], [6, 0], [6, 4],
                                                                      [0, 4]]},
                        "objective": {"goal": [6, 4]},

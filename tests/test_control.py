@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import lpmav
-from lpmav import mission, plan
+from lpmav import mission
+from lpmav.plan import planner as plan
 from lpmav.gains import FaceExit, GoalExit
 
 

@@ -186,9 +186,10 @@ def _js_reader() -> str:
 def test_the_javascript_reader_gives_lpmavs_commands(mission_name, tmp_path):
     """docs/gains.md's reader, run by Node.js on a shipped table at a point well inside every
     cell, gives the cell and the command lpmav's Controller gives."""
-    from lpmav import gains, plan
-    from lpmav.control import Controller
-    from lpmav.geometry import centroid
+    from lpmav import gains
+    from lpmav.plan import planner as plan
+    from lpmav.onboard.control import Controller
+    from lpmav.plan.geometry import centroid
 
     table = plan.plan(mission.load(ROOT / "missions" / f"{mission_name}.yaml")).table
     path = tmp_path / "t.gains.json"

@@ -1,4 +1,4 @@
-"""The onboard loop's phase lock (``lpmav.fly._phase_step``): ticks settle just after the fixes.
+"""The onboard loop's phase lock (``lpmav.onboard.fly._phase_step``): ticks settle just after the fixes.
 
 A pure model of the loop's schedule: fixes arrive in bursts every period with a fixed offset and
 some jitter; each tick is due a period after the last, moved by ``_phase_step``. The loop's own
@@ -10,7 +10,7 @@ import random
 
 import pytest
 
-from lpmav.fly import FIX_WAIT_S, PHASE_LAG_S, PHASE_STEP_S, _phase_step
+from lpmav.onboard.fly import FIX_WAIT_S, PHASE_LAG_S, PHASE_STEP_S, _phase_step
 
 PERIOD = 0.02
 

@@ -33,8 +33,9 @@ from conftest import MISSIONS
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from lpmav import cli, gains, mission, plan
-from lpmav.control import Controller
+from lpmav import cli, gains, mission
+from lpmav.plan import planner as plan
+from lpmav.onboard.control import Controller
 from lpmav.errors import GainsError
 
 LONG = int(os.environ.get("LPMAV_FUZZ_EXAMPLES", "0") or 0)

@@ -12,7 +12,8 @@ from conftest import MISSIONS
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lpmav import gains, mission, plan
+from lpmav import gains, mission
+from lpmav.plan import planner as plan
 from lpmav.errors import GainsError
 from lpmav.gains import (
     CellGains,

@@ -16,8 +16,8 @@ from shapely.geometry import Polygon as ShPolygon
 
 from lpmav import mission as mission_mod
 from lpmav.errors import MissionError
-from lpmav.geometry import decompose
-from lpmav.plan import export_cells
+from lpmav.plan.geometry import decompose
+from lpmav.plan.planner import export_cells
 
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -18,8 +18,11 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.stream_reader import StreamReader
 
-from lpmav import gains, log, mission, plan, replay
-from lpmav.control import Command, Controller
+from lpmav import gains, mission
+from lpmav.log import recorder as log
+from lpmav.plan import planner as plan
+from lpmav.log import replay
+from lpmav.onboard.control import Command, Controller
 from lpmav.errors import LogError
 
 MISSION = {"lpmav": 1, "name": "t",
@@ -261,8 +264,9 @@ def test_recording_from_two_threads(tmp_path: Path) -> None:
 
 CHILD = textwrap.dedent("""
     import sys, time
-    from lpmav import gains, log
-    from lpmav.control import Command
+    from lpmav import gains
+    from lpmav.log import recorder as log
+    from lpmav.onboard.control import Command
     rec = log.Recorder(sys.argv[2], gains.load(sys.argv[1]), period_s=0.01)
     cmd = Command((0.1, 0.2), None, 0, "ok", (0.1, 0.2), 1.0)
     k = 0
@@ -334,6 +338,6 @@ def test_exit_without_close_finishes_the_file(tmp_path: Path) -> None:
 
 
 def test_onboard_path_imports_no_scipy_or_shapely() -> None:
-    code = "import sys, lpmav.log; print(sorted(m for m in ('scipy', 'shapely') if m in sys.modules))"
+    code = "import sys, lpmav.log.recorder; print(sorted(m for m in ('scipy', 'shapely') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -1,5 +1,5 @@
 """The onboard loop's pure parts: the final approach, the progress watchdog, the certificate
-monitor (lpmav.approach, lpmav.watchdog, lpmav.monitor)."""
+monitor (lpmav.onboard.approach, lpmav.onboard.watchdog, lpmav.onboard.monitor)."""
 from __future__ import annotations
 
 import math
@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from lpmav import mission, plan
-from lpmav.approach import FinalApproach, approach_radius, wall_distance
-from lpmav.monitor import CertificateMonitor, rigid_residual
-from lpmav.watchdog import FACTOR, FLOOR_S, GOAL_REGION, StallWatch
+from lpmav import mission
+from lpmav.plan import planner as plan
+from lpmav.onboard.approach import FinalApproach, approach_radius, wall_distance
+from lpmav.onboard.monitor import CertificateMonitor, rigid_residual
+from lpmav.onboard.watchdog import FACTOR, FLOOR_S, GOAL_REGION, StallWatch
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
@@ -88,7 +89,7 @@ def test_approach_holds_a_drifting_slow_vehicle_on_the_goal(room):
 
 def test_without_the_trim_the_drift_would_hold_it_off(room, monkeypatch):
     """The trim is what removes the offset a proportional position loop leaves."""
-    import lpmav.approach as approach
+    import lpmav.onboard.approach as approach
     monkeypatch.setattr(approach, "TRIM_GAIN_PER_S", 0.0)
     goal = room.objective.point
     track, _ = _fly_approach(room, (goal[0] - 1.0, goal[1]), (0.3, 0.0), bias=(0.12, -0.09),
@@ -214,7 +215,8 @@ def test_fly_a_mission_says_plan_it_first(capsys):
 
 
 def test_fly_help_names_the_default_log(capsys):
-    from lpmav import cli, log
+    from lpmav import cli
+    from lpmav.log import recorder as log
     with pytest.raises(SystemExit):
         cli.main(["fly", "--help"])
     text = " ".join(capsys.readouterr().out.split())

@@ -10,9 +10,10 @@ import pytest
 import yaml
 from conftest import MISSIONS
 
-from lpmav import cli, gains, mission, plan
+from lpmav import cli, gains, mission
+from lpmav.plan import planner as plan
 from lpmav.gains import FaceExit, GainTable, GoalExit, GoalObjective, PatrolObjective
-from lpmav.geometry import decompose
+from lpmav.plan.geometry import decompose
 
 MISSION_DIR = Path(__file__).resolve().parents[1] / "missions"
 SHIPPED = sorted(p for p in MISSION_DIR.glob("*.yaml") if p.name.count(".") == 1)

@@ -5,8 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from lpmav import mission, plan, plot
-from lpmav.replay import EventRecord
+from lpmav import mission, plot
+from lpmav.plan import planner as plan
+from lpmav.log.replay import EventRecord
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,7 +32,7 @@ def test_only_events_of_the_flight_are_drawn(event, drawn):
 
 
 def test_connect_warnings_are_named_under_the_figure_not_drawn():
-    from lpmav.replay import Flight
+    from lpmav.log.replay import Flight
     events = (_event("link-cut", "warning", "GUID_TIMEOUT is 3 s"),
               _event("failsafe", "warning", "fixes stale: hovering"))
     flight = Flight("f.mcap", (), (), None, None, None, None, None, (), (), (), events, (), (),

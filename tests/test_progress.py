@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lpmav import cli, gains, sim
+from lpmav import cli, gains
+from lpmav.sim import closedloop as sim
 from lpmav.gains import FaceExit
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from shapely.geometry import Polygon as ShPolygon
 
-from lpmav.geometry import LAYER_FLOOR, decompose
+from lpmav.plan.geometry import LAYER_FLOOR, decompose
 from lpmav.mission import parse
-from lpmav.plan import plan
-from lpmav.sim import default_starts, nominal_world, simulate_many
+from lpmav.plan.planner import plan
+from lpmav.sim.closedloop import default_starts, nominal_world, simulate_many
 
 _spec = importlib.util.spec_from_file_location(
     "gen_ragged", Path(__file__).resolve().parent.parent / "tools" / "gen_ragged.py")

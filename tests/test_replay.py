@@ -13,8 +13,13 @@ import pytest
 from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
-from lpmav import gains, log, mission, plan, replay, sim, simlog
-from lpmav.control import Controller
+from lpmav import gains, mission
+from lpmav.log import recorder as log
+from lpmav.plan import planner as plan
+from lpmav.log import replay
+from lpmav.sim import closedloop as sim
+from lpmav.sim import simlog
+from lpmav.onboard.control import Controller
 from lpmav.errors import LogError
 
 MISSION = {"lpmav": 1, "name": "t",

@@ -12,8 +12,8 @@ from test_geometry import rooms
 from lpmav import mission as mission_mod
 from lpmav.errors import MissionError
 from lpmav.gains import FaceExit, GoalExit
-from lpmav.geometry import decompose
-from lpmav.route import route
+from lpmav.plan.geometry import decompose
+from lpmav.plan.route import route
 
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])

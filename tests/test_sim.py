@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lpmav import cli, gains, mission, sim
+from lpmav import cli, gains, mission
+from lpmav.sim import closedloop as sim
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 WORLDS = {

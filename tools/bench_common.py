@@ -24,7 +24,8 @@ def gains_for(path: Path) -> Path:
     source = path.with_name(name + ".yaml")
     if not source.exists():
         raise SystemExit(f"{path}: no such gain table, and no mission {source} to plan it from")
-    from lpmav import gains, mission, plan
+    from lpmav import gains, mission
+    from lpmav.plan import planner as plan
 
     CACHE.mkdir(exist_ok=True)
     out = CACHE / path.name

@@ -31,8 +31,11 @@ sys.path.insert(0, str(ROOT / "tools"))
 import gen_warehouse
 from bench_common import machine_line
 
-from lpmav import lp, mission, plan, sim
-from lpmav.control import Controller
+from lpmav import mission
+from lpmav.plan import lp
+from lpmav.plan import planner as plan
+from lpmav.sim import closedloop as sim
+from lpmav.onboard.control import Controller
 from lpmav.gains import CellMargins, GainTable
 
 

@@ -3,8 +3,8 @@
     python tools/bench_cvxpy.py missions/building.yaml            # time it, check the optima
     python tools/bench_cvxpy.py /tmp/wh1000.yaml --max-cells 200   # a sample of a big floor
 
-Same LP as ``lpmav.lp`` (lp.md): the robust rows ``W.u + G.x + k <= S`` of each cell (from
-``lpmav.lp.robust_constraints``), each dualised over the state polytope with its own multiplier
+Same LP as ``lpmav.plan.lp`` (lp.md): the robust rows ``W.u + G.x + k <= S`` of each cell (from
+``lpmav.plan.lp.robust_constraints``), each dualised over the state polytope with its own multiplier
 vector; the objective stages of the mission's objective (weighted: ``min w_b sum(S_b) + w_l S_l``;
 progress: ``min S_l``, then ``S_l <= s S_l*`` and ``min sum(S_b)``), then the L1 stage keeping the
 last optimum within the same tolerance and minimising the weighted ``sum |K1_ij|``, each stage a
@@ -26,9 +26,9 @@ import cvxpy as cp
 import numpy as np
 
 from lpmav import mission as mission_mod
-from lpmav import plan as plan_mod
+from lpmav.plan import planner as plan_mod
 from lpmav.gains import FaceExit, GainTable
-from lpmav.lp import (
+from lpmav.plan.lp import (
     STAGE2_TOL,
     CellSpec,
     LpParams,

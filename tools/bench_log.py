@@ -4,7 +4,7 @@
     python tools/bench_log.py --rate 50 --minutes 5 --kills 10
     python tools/bench_log.py --json bench.json
 
-The flight is ``lpmav sim`` runs of the mission replayed through ``lpmav.log.Recorder`` with the
+The flight is ``lpmav sim`` runs of the mission replayed through ``lpmav.log.recorder.Recorder`` with the
 traffic of a real flight at the loop rate: per step one batch of fixes, one control record, one
 state (plus its two Foxglove poses), one ``LANDING_TARGET`` frame in per visible landmark,
 ``LOCAL_POSITION_NED`` and ``ATTITUDE`` in, one setpoint out; ``HEARTBEAT`` and ``SYS_STATUS`` at
@@ -40,8 +40,10 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_common import gains_for, machine_line
 
-from lpmav import gains, log, sim
-from lpmav.control import Command
+from lpmav import gains
+from lpmav.log import recorder as log
+from lpmav.sim import closedloop as sim
+from lpmav.onboard.control import Command
 
 T0 = 1_700_000_000_000_000_000
 

@@ -14,10 +14,10 @@ process, stage by stage: load (read and check the mission), decompose, route, LP
 matrices), LP solve (the HiGHS calls of every cell), LP check (certificates, slacks, margins), the
 rest of the LP stage (exit fallbacks, the table), write. Medians are reported. ``HiGHS`` is the sum
 of HiGHS's own run times. Ratios over it: ``plan/HiGHS`` (decompose + route + LPs: what
-``lpmav.plan.plan`` does), ``total/HiGHS`` (in-process, load to write) and ``CLI/HiGHS`` (the
+``lpmav.plan.planner.plan`` does), ``total/HiGHS`` (in-process, load to write) and ``CLI/HiGHS`` (the
 whole ``lpmav plan`` process, interpreter start included). ``ms/cell`` of the in-process total
 shows whether time grows linearly. With ``--jobs N`` and a CLI without ``--jobs``, the fresh-process
-runs call ``lpmav.plan.plan(jobs=N)`` from ``python -c`` instead (said so in the output).
+runs call ``lpmav.plan.planner.plan(jobs=N)`` from ``python -c`` instead (said so in the output).
 
 The cvxpy comparison (``tools/bench_cvxpy.py``) solves the same cells, with the exits lpmav chose,
 one cvxpy problem per cell and stage; with more cells than ``--cvxpy``, the first that many are
@@ -44,7 +44,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 import gen_warehouse
 from bench_common import machine
 
-from lpmav import gains, mission, plan
+from lpmav import gains, mission
+from lpmav.plan import planner as plan
 
 
 def floor(directory: Path, cells: int, *, auto: bool, order: int,
@@ -65,7 +66,7 @@ def floor(directory: Path, cells: int, *, auto: bool, order: int,
     return path
 
 
-PLAN_JOBS = ("import sys; from lpmav import gains, mission, plan; gains.save(plan.plan("
+PLAN_JOBS = ("import sys; from lpmav import gains, mission; from lpmav.plan import planner as plan; gains.save(plan.plan("
              "mission.load(sys.argv[1]), jobs=int(sys.argv[3])).table, sys.argv[2])")
 
 

@@ -27,7 +27,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 from bench_common import gains_for, machine_line
 
-from lpmav import gains, sim
+from lpmav import gains
+from lpmav.sim import closedloop as sim
 
 TABLES = ("building.gains.json", "office.gains.json", "patrol.gains.json")
 

@@ -59,7 +59,7 @@ fixes handed to the controller) and by the wire; *rejected* is lpmav's closing `
 FINDINGS = """
 ## What the matrix found, and what was changed
 
-- **Order 2 crashed on stale velocity telemetry** (`lpmav/fly.py`): the loop called
+- **Order 2 crashed on stale velocity telemetry** (`lpmav/onboard/fly.py`): the loop called
   `Controller.step(fixes, None)` for an order-2 table once `LOCAL_POSITION_NED` was older than the
   fix timeout, and `step` raises `ValueError: order 2: velocity is required`: lpmav died with a
   traceback mid-flight (seen in the soak under load, and on the patrol with a 1 s link cut). Now
@@ -67,20 +67,20 @@ FINDINGS = """
   aborts after `--lost-timeout` like stale fixes. Such ticks are not `Controller.step` calls and are
   not recorded on `/lpmav/control`, so `replay --check` still re-runs every recorded step. Row:
   `patrol-link-cut-1s`.
-- **The goal was never declared with noisy fixes** (`lpmav/fly.py`): "goal reached" needed every
+- **The goal was never declared with noisy fixes** (`lpmav/onboard/fly.py`): "goal reached" needed every
   tick for `goal_hold_s` (1 s) to have the goal within the controller's 0.1 m tolerance; with
   `--noise 0.1` a vehicle sitting on the goal sees single fixes outside 0.1 m most of the time, so
   the flight hovered at the goal forever (the row timed out). Now the goal landmark's fix is
   averaged over the hold time (`_GoalWatch`). Row: `noise-0.1`.
-- **A landmark's first fix was taken unjudged** (`lpmav/fixgate.py`): a fresh track (a landmark
+- **A landmark's first fix was taken unjudged** (`lpmav/onboard/fixgate.py`): a fresh track (a landmark
   first seen, or seen again after `reset_after_s`) accepted its first fix as it came, so a
   misdetection that came first was held and the true fixes after it refused as jumps. A fresh
   track is now held only once 3 fixes in a row agree (`GateOptions.confirm`).
-- **The holding mode after the goal or an abort was asked for only 5 times** (`lpmav/fly.py`): over
+- **The holding mode after the goal or an abort was asked for only 5 times** (`lpmav/onboard/fly.py`): over
   a 50 %-lossy link, where a command gets through half the time, about 3 % of flights would end
   "the autopilot did not enter LOITER" after reaching the goal. It is now asked for as often as
   the start's commands (`start_attempts`, 10).
-- **Loop windows in the log** (`lpmav/loopstats.py`, `lpmav/fly.py`): the loop's timing per 10 s
+- **Loop windows in the log** (`lpmav/onboard/loopstats.py`, `lpmav/onboard/fly.py`): the loop's timing per 10 s
   window is now recorded as a `loop` event (`window N: ticks=... work_mean_ms=...`), so a long
   flight's log shows whether loop time grew (the soak reads them).
 

@@ -33,7 +33,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from lpmav import gains as gains_mod
-from lpmav.frames import Origin, local_enu_to_mission, mission_to_local_enu, parse_origin
+from lpmav.onboard.frames import Origin, local_enu_to_mission, mission_to_local_enu, parse_origin
 from sitl_mock.fixes import MAX_TARGET_NUM, Fix, landing_target
 from sitl_mock.world import load_world
 

@@ -11,7 +11,7 @@ perfect. While it flies, the resident memory of the ``lpmav fly`` process is sam
 - **memory**: RSS growth from the end of the first lap (imports and buffers warmed up) to the
   largest sample after it, at most ``--max-rss-growth-mb``;
 - **loop time**: the per-window loop statistics lpmav records (``loop`` events, one per 10 s of
-  loop, ``lpmav/loopstats.py``): the mean work of the last third of the windows at most
+  loop, ``lpmav/onboard/loopstats.py``): the mean work of the last third of the windows at most
   ``--max-work-growth`` times that of the first third (plus 0.2 ms for timer noise);
 - **deadlines**: ticks started more than a period late (the final ``loop`` event) at most
   ``--max-missed-pct`` percent of all ticks; and no setpoint ever sent on fixes older than the
@@ -39,7 +39,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from lpmav import cli, replay
+from lpmav import cli
+from lpmav.log import replay
 from lpmav.mission import load
 from tests.e2e.test_fly import laps as count_laps
 from tests.e2e.test_fly import free_udp_port, load_truth, min_clearance, stop

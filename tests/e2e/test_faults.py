@@ -42,7 +42,7 @@ import pytest
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from lpmav import replay
+from lpmav.log import replay
 from lpmav.mission import Goal
 from sitl_mock.motion import PRESETS
 

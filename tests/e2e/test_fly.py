@@ -35,7 +35,8 @@ import numpy as np
 import pytest
 import shapely
 
-from lpmav import cli, replay
+from lpmav import cli
+from lpmav.log import replay
 from lpmav.mission import Goal, Mission, PatrolCells, load
 
 REPO = Path(__file__).resolve().parents[2]

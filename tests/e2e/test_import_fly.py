@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lpmav import cli, gains, mission, plan
+from lpmav import cli, gains, mission
+from lpmav.plan import planner as plan
 
 from .test_fly import Launcher, assert_goal_reached, launch  # noqa: F401  (fixture)
 

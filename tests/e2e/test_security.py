@@ -1,6 +1,6 @@
 """Security and malformed input on the MAVLink link: signing, rogue senders, bad frames.
 
-Unit level: ``lpmav.link.Link`` fed datagrams on loopback (counted reasons, replay protection,
+Unit level: ``lpmav.onboard.link.Link`` fed datagrams on loopback (counted reasons, replay protection,
 the autopilot's address pinned). End to end (``lpmav fly`` against the mock, judged from its
 ``--truth`` as in ``test_fly.py``, whose launcher and judges are reused): a UDP ``Relay`` sits
 between the mock and lpmav as a radio both share; it forwards both ways, keeps what it carried (to
@@ -30,9 +30,10 @@ import pytest
 from mcap.stream_reader import StreamReader
 from pymavlink.dialects.v20 import ardupilotmega as MAV
 
-from lpmav import cli, replay
-from lpmav import link as lpmav_link
-from lpmav.link import Link, signing_timestamp
+from lpmav import cli
+from lpmav.log import replay
+from lpmav.onboard import link as lpmav_link
+from lpmav.onboard.link import Link, signing_timestamp
 
 from . import test_fly
 from .test_fly import (

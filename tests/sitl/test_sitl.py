@@ -169,7 +169,7 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
 def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
     from pymavlink import mavutil
 
-    from lpmav.link import signing_timestamp
+    from lpmav.onboard.link import signing_timestamp
 
     start_ardupilot(procs, d / "sitl", 5)
     obs = Observer("tcp:127.0.0.1:5810", "ardupilot")

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .gains import GainTable, GoalExit, GoalObjective
+from ..gains import GainTable, GoalExit, GoalObjective
 
 Vec2 = tuple[float, float]
 

@@ -18,11 +18,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
-from .control import Command, Controller
-from .errors import MissionError
-from .gains import GainTable, GoalObjective, PatrolObjective
-from .geometry import build, centroid
-from .mission import Mission, Point, Polygon, signed_area
+from ..onboard.control import Command, Controller
+from ..errors import MissionError
+from ..gains import GainTable, GoalObjective, PatrolObjective
+from ..plan.geometry import build, centroid
+from ..mission import Mission, Point, Polygon, signed_area
 
 #: Judge tolerance (m): lp.md.
 WALL_TOL_M = 1e-6

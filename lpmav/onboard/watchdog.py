@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .gains import GainTable, GoalExit
+from ..gains import GainTable, GoalExit
 
 #: The allowance is max(FACTOR * the cell's exit time, FLOOR_S).
 FACTOR = 2.0

@@ -13,8 +13,8 @@ import numpy as np
 import shapely
 from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
 
-from .errors import MissionError
-from .mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon, signed_area
+from ..errors import MissionError
+from ..mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon, signed_area
 
 
 @dataclass(frozen=True, slots=True)

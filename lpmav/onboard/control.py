@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
-from .gains import FaceExit, GainTable, GoalObjective
+from ..gains import FaceExit, GainTable, GoalObjective
 
 Fix = tuple[float, float]
 Status = Literal["ok", "goal", "lost", "stale"]

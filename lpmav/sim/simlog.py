@@ -16,10 +16,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from . import __version__
-from .gains import GainTable
-from .log import Recorder
-from .sim import Run, SimOptions, World, simulate
+from .. import __version__
+from ..gains import GainTable
+from ..log.recorder import Recorder
+from .closedloop import Run, SimOptions, World, simulate
 
 log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]

@@ -4,7 +4,7 @@ Pure functions returning values; the only I/O is ``read`` (the log), ``write_csv
 The log is read by a linear scan of its records (no summary, no index), so a file whose recorder
 was killed reads up to its last complete chunk, and is reported as truncated.
 
-``check`` re-runs ``lpmav.control.Controller`` from the gain table stored in the log, with the
+``check`` re-runs ``lpmav.onboard.control.Controller`` from the gain table stored in the log, with the
 controller parameters stored in its metadata, on the recorded inputs of every step, in order, and
 compares every field of the recorded command: the loop is deterministic, so they must be equal.
 """
@@ -27,10 +27,10 @@ from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from . import log as L
-from .control import Command, Controller
-from .errors import GainsError, LogError
-from .gains import GainTable, from_dict
+from . import recorder as L
+from ..onboard.control import Command, Controller
+from ..errors import GainsError, LogError
+from ..gains import GainTable, from_dict
 
 Progress = Callable[[int, int], None]
 Fix = tuple[float, float]
@@ -243,7 +243,7 @@ _DECODERS: dict[str, Callable[[_Collector, int, dict[str, Any]], None]] = {
 
 
 def read(path: str | Path, *, progress: Progress | None = None) -> Flight:
-    """Read a log made by ``lpmav.log.Recorder``. Raises LogError if it is not one.
+    """Read a log made by ``lpmav.log.recorder.Recorder``. Raises LogError if it is not one.
 
     ``progress(bytes_read, total_bytes)`` is called as the scan goes.
     """
@@ -882,6 +882,6 @@ def plot(flight: Flight, path: str | Path, *, summary: Summary | None = None) ->
     """Floor plan with the trajectory coloured by cell and the events marked; speed and distance
     to the goal (or to the exit face) over time (``lpmav.plot.flight_figure``). Raises LogError
     if the file cannot be written."""
-    from .plot import flight_figure  # matplotlib only when plotting
+    from ..plot import flight_figure  # matplotlib only when plotting
 
     flight_figure(flight, path, summary or summarize(flight))

@@ -1,6 +1,6 @@
 """Why a cell's LP is infeasible, and what to change: a few more LPs (lp.md, "What follows").
 
-Pure: numpy in, a sentence out; only for cells that ``lpmav.lp`` found infeasible.
+Pure: numpy in, a sentence out; only for cells that ``lpmav.plan.lp`` found infeasible.
 """
 from __future__ import annotations
 

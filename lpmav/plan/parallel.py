@@ -1,4 +1,4 @@
-"""Cells' LPs in several processes: ``lpmav.lp.solve_cells`` on chunks of a large map.
+"""Cells' LPs in several processes: ``lpmav.plan.lp.solve_cells`` on chunks of a large map.
 
 The workers are plain ``python -c`` children talking pickles over their stdin and stdout, not a
 ``multiprocessing`` pool: they never re-import the caller's ``__main__`` (a script without an
@@ -20,13 +20,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from .errors import CellInfeasible, LpmavError, SolverError
+from ..errors import CellInfeasible, LpmavError, SolverError
 from .lp import CellSolution, CellSpec, LpParams, Outcome, solve_cells
 
 #: Cells per chunk: large enough that pickling is a small part, small enough to balance.
 CHUNK = 200
 _HEADER = struct.Struct("<Q")
-_SERVE = "from lpmav.parallel import serve; serve()"
+_SERVE = "from lpmav.plan.parallel import serve; serve()"
 
 
 class Pool:

@@ -32,7 +32,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from . import frames  # noqa: E402
-from .errors import LinkError, UsageError  # noqa: E402
+from ..errors import LinkError, UsageError  # noqa: E402
 
 Flavor = Literal["ardupilot", "px4"]
 

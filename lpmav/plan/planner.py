@@ -7,13 +7,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from . import __version__
-from .errors import CellInfeasible, MissionError, NoProgress, PlanInfeasible, SolverError
-from .gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
+from .. import __version__
+from ..errors import CellInfeasible, MissionError, NoProgress, PlanInfeasible, SolverError
+from ..gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width, routable
 from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
-from .mission import Goal, Mission, Polygon
+from ..mission import Goal, Mission, Polygon
 from .parallel import Pool
 from .route import Routing, face_between, route
 

@@ -8,16 +8,16 @@ comes from fixes no older than ``fix_max_age_s``; otherwise the loop commands ze
 passed in (``clock``).
 
 Only the autopilot (``sysid``/``compid``, default the first autopilot heard) is obeyed, and fixes
-come only from ``fix_source`` (default that autopilot). Fixes pass ``lpmav.fixgate`` first (no
+come only from ``fix_source`` (default that autopilot). Fixes pass ``lpmav.onboard.fixgate`` first (no
 out-of-order, repeated or jumping fix reaches the controller); telemetry older than what is held
 is dropped. An autopilot whose time since boot goes back has rebooted: the flight aborts and
 commands nothing more (the vehicle lost its motors; it must not be re-armed from here).
 Everything refused is counted, and recorded as ``rejected`` events: the first of each reason at
 once, then a count every ``reject_report_s``.
 
-The parts: ``lpmav.vehicle`` (telemetry and its filters), ``lpmav.autopilot`` (the per-flavor
-start and stop sequences), ``lpmav.approach`` (the final approach near the goal),
-``lpmav.watchdog`` (no progress in a cell) and ``lpmav.monitor`` (the world against the
+The parts: ``lpmav.onboard.vehicle`` (telemetry and its filters), ``lpmav.onboard.autopilot`` (the per-flavor
+start and stop sequences), ``lpmav.onboard.approach`` (the final approach near the goal),
+``lpmav.onboard.watchdog`` (no progress in a cell) and ``lpmav.onboard.monitor`` (the world against the
 certificate); this module is the loop that ties them to the link at ``rate_hz``.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ from .control import Command, Controller
 from .approach import FinalApproach
 from .autopilot import SETPOINT_TIMEOUT_PARAM, Aborted, Outcome, Sequences
 from .fixgate import FixGate, GateOptions
-from .gains import GainTable, GoalExit, GoalObjective, PatrolObjective
+from ..gains import GainTable, GoalExit, GoalObjective, PatrolObjective
 from .link import Link, decode_fix, guided_mode
 from .loopstats import LoopStats
 from .monitor import CertificateMonitor, Check
@@ -74,8 +74,8 @@ class FlyOptions:
     land_timeout_s: float = 60.0
     start_attempts: int = 10  # mode and takeoff requests before giving up (a lossy link)
     reject_report_s: float = 10.0
-    approach: bool = True  # the final approach near the goal (lpmav.approach)
-    on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.watchdog
+    approach: bool = True  # the final approach near the goal (lpmav.onboard.approach)
+    on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.onboard.watchdog
     stall_patience_s: float = 10.0  # hold after a stall this long, then abort
 
 
@@ -116,7 +116,7 @@ def _phase_step(lag_s: float, period_s: float, locked: bool) -> float | None:
 
 
 class Recorder(Protocol):
-    """What the loop records (lpmav.log.Recorder implements it)."""
+    """What the loop records (lpmav.log.recorder.Recorder implements it)."""
 
     def fixes(self, t_ns: int, fixes: Mapping[int, tuple[float, float]],
               ages_s: Mapping[int, float], /) -> None: ...
@@ -323,7 +323,7 @@ class Flight(Sequences):
     def _approach(self, cmd: Command, fixes: dict[int, tuple[float, float]]
                   ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
         """The final approach's setpoint this tick, as (position, velocity) in local NED, or
-        None when the certified field flies (see lpmav.approach)."""
+        None when the certified field flies (see lpmav.onboard.approach)."""
         if self.approach is None or self.tm.position_ned is None or self.table.order != 1:
             return None
         was = self.approach.active
@@ -515,7 +515,7 @@ class Flight(Sequences):
             self._handle(msg, now)
 
     def _handle(self, msg: Any, now: float) -> None:
-        """One message through the vehicle's filters (lpmav.vehicle); acts on what it says."""
+        """One message through the vehicle's filters (lpmav.onboard.vehicle); acts on what it says."""
         u = self.vehicle.handle(msg, now)
         for reason in u.rejects:
             self.link.reject(reason)

@@ -10,10 +10,10 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from .errors import MissionError
-from .gains import Exit, FaceExit, GoalExit
+from ..errors import MissionError
+from ..gains import Exit, FaceExit, GoalExit
 from .geometry import Decomposition, centroid
-from .mission import Goal, Mission, Patrol, PatrolCells, Point
+from ..mission import Goal, Mission, Patrol, PatrolCells, Point
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,7 @@ Every command is retried over a lossy link until answered or its effect shows; a
 only what the autopilot said while it was asked (STATUSTEXT; PX4 sends none on an offboard link,
 so then the sensors its SYS_STATUS reports unhealthy), and a repeated refusal is said once.
 
-``Sequences`` is the part of the flight (``lpmav.fly.Flight``) that runs them: it uses the
+``Sequences`` is the part of the flight (``lpmav.onboard.fly.Flight``) that runs them: it uses the
 flight's message pump, telemetry and event output, declared below.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ from .vehicle import Telemetry
 
 if TYPE_CHECKING:
     from .fly import FlyOptions
-    from .gains import GainTable
+    from ..gains import GainTable
 
 #: Arm-and-takeoff rounds on ArduPilot when it disarms on the ground (DISARM_DELAY) before a
 #: takeoff command gets through a lossy link.
@@ -55,7 +55,7 @@ class Aborted(Exception):
 
 
 class Sequences(ABC):
-    """The start and stop sequences of a flight (mixed into ``lpmav.fly.Flight``, which provides
+    """The start and stop sequences of a flight (mixed into ``lpmav.onboard.fly.Flight``, which provides
     the attributes and the four abstract methods: its message pump, events and checks)."""
 
     o: FlyOptions

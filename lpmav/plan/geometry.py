@@ -15,9 +15,9 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon as ShPolygon
 
-from .errors import MissionError
+from ..errors import MissionError
 from .mapcheck import free_space, tolerances
-from .mission import Goal, Mission, Point, Polygon, landmarks, signed_area
+from ..mission import Goal, Mission, Point, Polygon, landmarks, signed_area
 
 #: Largest angle at the goal (radians) of a piece made by the goal split; strictly < pi keeps the
 #: goal an equilibrium (paper, Proposition 3: the cone at the goal must be proper).

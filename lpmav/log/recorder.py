@@ -54,10 +54,10 @@ from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
 from mcap.writer import CompressionType, Writer
 
-from . import __version__
-from .control import GOAL_TOLERANCE_M, HYSTERESIS_M, Command
-from .errors import LogError
-from .gains import GainTable, GoalObjective, to_dict
+from .. import __version__
+from ..onboard.control import GOAL_TOLERANCE_M, HYSTERESIS_M, Command
+from ..errors import LogError
+from ..gains import GainTable, GoalObjective, to_dict
 
 if TYPE_CHECKING:
     from typing_extensions import Self
@@ -686,7 +686,7 @@ class Recorder:
 
     def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
                 landmarks: int, *, run: int = 0) -> None:
-        """The certificate monitor's check of one step (lpmav.monitor)."""
+        """The certificate monitor's check of one step (lpmav.onboard.monitor)."""
         self._write(TOPIC_MONITOR, t_ns, {"timestamp": stamp(t_ns), "run": run, "cell": cell,
                                           "residual_m": residual_m, "margin_m": margin_m,
                                           "landmarks": landmarks})

@@ -17,7 +17,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from .gains import GainTable
+from ..gains import GainTable
 
 Vec2 = tuple[float, float]
 
