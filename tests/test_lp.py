@@ -11,7 +11,8 @@ from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from lpmav.errors import CellInfeasible
-from lpmav.plan.lp import CellSpec, LpParams, solve_cell
+from lpmav.plan.lp import CellSpec, LpParams
+from lpmav.plan.planner import solve_cell
 
 SETTINGS = settings(max_examples=80, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -32,7 +32,6 @@ import gen_warehouse
 from bench_common import machine_line
 
 from lpmav import mission
-from lpmav.plan import lp
 from lpmav.plan import planner as plan
 from lpmav.sim import closedloop as sim
 from lpmav.onboard.control import Controller
@@ -55,7 +54,7 @@ def neighbour_landmarks(path: Path, rings: int = 1) -> GainTable:
         for n in sorted(near - {i}):
             ids += [k for k in dec.landmark_ids[n] if k not in ids]
         spec = replace(spec, landmarks=tuple(dec.landmarks[k] for k in ids))
-        sol = lp.solve_cell(spec, params, i)
+        sol = plan.solve_cell(spec, params, i)
         cells.append(replace(cell, landmark_ids=tuple(ids), K1=sol.K1, K2=sol.K2, S_b=sol.S_b,
                              S_l=sol.S_l, objective=sol.objective, lp_objective=sol.lp_objective,
                              margins=CellMargins(sol.margins.wall_m, sol.margins.progress_m,

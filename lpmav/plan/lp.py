@@ -16,7 +16,7 @@ or goal, corner count, order) share the LP's layout and sparsity pattern, so the
 matrices and certificates are built with one numpy pass per shape, each step the same operation in
 the same order as for a single cell (the LPs, and HiGHS's answers, are bit for bit those of one
 cell alone). HiGHS is then called once per cell: one block-diagonal LP of many cells is slower,
-simplex being superlinear in the LP's size. ``solve_cell`` is the one-cell case.
+simplex being superlinear in the LP's size. ``planner.solve_cell`` is the one-cell case.
 
 Pure: numpy in, numpy out; no I/O.
 """
@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import CellInfeasible, LpmavError, SolverError
+from ..errors import LpmavError, SolverError
 from .highs import L1Stage, Lp, ProgressStage, solve_then_l1
 from ..mission import Point
 
@@ -102,6 +102,14 @@ class Margins:
     wall_m: float | None
     progress_m: float | None
     exit_time_s: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Infeasible:
+    """Cell ``cell``'s first LP has no solution. Why is ``lpdiag.diagnose``'s job: the planner
+    asks it and raises ``CellInfeasible`` with the answer."""
+
+    cell: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -579,7 +587,7 @@ def build_lp(cell: CellSpec, params: LpParams, rc: Robust, *,
 
 # --- solving ----------------------------------------------------------------------------------
 
-Outcome = CellSolution | LpmavError
+Outcome = CellSolution | Infeasible | LpmavError
 Progress = Callable[[int], None]
 
 
@@ -588,7 +596,7 @@ def solve_cells(cells: Sequence[CellSpec], params: LpParams, ids: Sequence[int],
                 timing: dict[str, float] | None = None) -> list[Outcome]:
     """Optimal gains of every cell (both stages), in order; a cell that fails gives its error.
 
-    An infeasible cell gives CellInfeasible with a diagnosis, a failed solve SolverError.
+    An infeasible cell gives Infeasible (the planner diagnoses it), a failed solve SolverError.
     ``progress(n)`` is called after each cell's LPs with the number solved so far; ``timing``
     accumulates the seconds spent on "build" (rows and matrices), "solve" (HiGHS calls) and
     "check" (certificates, slacks and margins).
@@ -611,7 +619,7 @@ def solve_cells(cells: Sequence[CellSpec], params: LpParams, ids: Sequence[int],
         for b, i in enumerate(members):
             t = clock()
             r = _solve_one(mats, b, cells[i], params, ids[i])
-            if isinstance(r, LpmavError):
+            if isinstance(r, (Infeasible, LpmavError)):
                 out[i] = r
             else:
                 solved.append(b)
@@ -634,7 +642,8 @@ def solve_cells(cells: Sequence[CellSpec], params: LpParams, ids: Sequence[int],
 
 
 def _solve_one(mats: _Matrices, b: int, cell: CellSpec, params: LpParams,
-               cell_id: int) -> tuple[np.ndarray, float, float, float | None] | LpmavError:
+               cell_id: int
+               ) -> tuple[np.ndarray, float, float, float | None] | Infeasible | LpmavError:
     """Every stage for cell b: (L1-stage point, last objective's optimum, HiGHS seconds, stage
     A's S_l* or None) or the error."""
     weights = l1_weights(centred(cell)) if cell.goal_vertex is not None else _ones(len(
@@ -643,8 +652,7 @@ def _solve_one(mats: _Matrices, b: int, cell: CellSpec, params: LpParams,
     first, second, last = solve_then_l1(mats.lp(b), mats.pattern.l1, weights, STAGE2_TOL,
                                         progress=progress)
     if first.status == "infeasible":
-        from .lpdiag import diagnose  # a few more LPs, for infeasible cells only
-        return CellInfeasible(cell_id, diagnose(centred(cell), params))
+        return Infeasible(cell_id)
     if first.status != "optimal":
         return SolverError(cell_id, "stage 1" if progress is None else "stage A (min S_l)",
                            first.status)
@@ -656,14 +664,6 @@ def _solve_one(mats: _Matrices, b: int, cell: CellSpec, params: LpParams,
     highs_s = first.highs_s + last.highs_s + (second.highs_s if progress is not None else 0.0)
     return (last.x, second.objective, highs_s,
             min(0.0, first.objective) if progress is not None else None)
-
-
-def solve_cell(cell: CellSpec, params: LpParams, cell_id: int = 0) -> CellSolution:
-    """Optimal gains of one cell (both stages). Raises CellInfeasible with a diagnosis."""
-    (result,) = solve_cells([cell], params, [cell_id])
-    if isinstance(result, LpmavError):
-        raise result
-    return result
 
 
 def l1_weights(cell: CellSpec) -> np.ndarray:

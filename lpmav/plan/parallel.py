@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..errors import CellInfeasible, LpmavError, SolverError
-from .lp import CellSolution, CellSpec, LpParams, Outcome, solve_cells
+from .lp import CellSolution, CellSpec, Infeasible, LpParams, Outcome, solve_cells
 
 #: Cells per chunk: large enough that pickling is a small part, small enough to balance.
 CHUNK = 200
@@ -171,5 +171,5 @@ def _pack(o: Outcome) -> object:
 def _unpack(o: object) -> Outcome:
     if isinstance(o, tuple):
         return CellInfeasible(o[1], o[2]) if o[0] == "infeasible" else SolverError(*o[1:])
-    assert isinstance(o, (CellSolution, LpmavError))
+    assert isinstance(o, (CellSolution, Infeasible, LpmavError))
     return o

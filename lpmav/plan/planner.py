@@ -8,11 +8,14 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from .. import __version__
-from ..errors import CellInfeasible, MissionError, NoProgress, PlanInfeasible, SolverError
+from ..errors import (CellInfeasible, LpmavError, MissionError, NoProgress, PlanInfeasible,
+                      SolverError)
 from ..gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
 from .geometry import Decomposition, decompose, diameter, min_width, routable
-from .lp import CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome, solve_cells
+from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, Infeasible, LpParams, Outcome,
+                 centred, solve_cells)
+from .lpdiag import _ceil3, _floor3, diagnose, no_progress, progress_limits
 from ..mission import Goal, Mission, Polygon
 from .parallel import Pool
 from .route import Routing, face_between, route
@@ -368,7 +371,6 @@ DETAILED_FAILURES = 12
 def _no_progress(spec: CellSpec, params: LpParams, i: int, found: tuple[CellSolution, Exit],
                  routing: Routing, explicit: bool, *, remedy: bool = True) -> NoProgress:
     """lp.md's progress floor failed on every exit of cell i: what, and the remedy."""
-    from .lpdiag import no_progress  # a few more LPs, for failing cells only
     sol, exit_ = found
     assert isinstance(exit_, FaceExit)
     cell = replace(spec, exit_face=exit_.face)
@@ -388,7 +390,6 @@ def _summary(mission: Mission, params: LpParams, dec: Decomposition, specs: list
     """One remedy for every failing cell at once, where the failures are all about progress:
     the c_v[0] and the max_speed (max_accel) with which every one of them passes lp.md's
     progress floor (two LPs a cell); and why auto cells were not refined further."""
-    from .lpdiag import _ceil3, _floor3, progress_limits
     if not all(isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
         return ""
     c_v0: list[float] = []
@@ -456,8 +457,25 @@ def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
     report = (lambda k: progress(k, total)) if progress is not None else None
     if pool.jobs > 1 and total >= PARALLEL_MIN_CELLS:
         pool.used = True
-        return pool.solve(cells, params, ids, progress=report, timing=timing)
-    return solve_cells(cells, params, ids, progress=report, timing=timing)
+        outcomes = pool.solve(cells, params, ids, progress=report, timing=timing)
+    else:
+        outcomes = solve_cells(cells, params, ids, progress=report, timing=timing)
+    return _diagnosed(cells, params, outcomes)
+
+
+def _diagnosed(cells: list[CellSpec], params: LpParams, outcomes: list[Outcome]) -> list[Outcome]:
+    """Each Infeasible outcome as CellInfeasible saying why (a few more LPs, only for those)."""
+    return [CellInfeasible(o.cell, diagnose(centred(c), params)) if isinstance(o, Infeasible) else o
+            for c, o in zip(cells, outcomes)]
+
+
+def solve_cell(cell: CellSpec, params: LpParams, cell_id: int = 0) -> CellSolution:
+    """Optimal gains of one cell (both stages). Raises CellInfeasible with a diagnosis."""
+    (result,) = _diagnosed([cell], params, solve_cells([cell], params, [cell_id]))
+    if isinstance(result, LpmavError):
+        raise result
+    assert isinstance(result, CellSolution)
+    return result
 
 
 def _table(mission: Mission, dec: Decomposition, routing: Routing,
