@@ -624,11 +624,12 @@ class _Progress:
 # --- plan -------------------------------------------------------------------------------------
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from . import gains, mission
+    from . import gains
+    from .plan import mapcheck
     from .plan import planner as plan
 
     started = time.perf_counter()
-    m = mission.load(args.mission)
+    m = mapcheck.load(args.mission)
     progress = _Progress(f"planning {m.name}")
 
     def stage(name: str) -> None:
@@ -759,11 +760,12 @@ def _write_yaml(path: Path, data: object) -> None:
 # --- sim --------------------------------------------------------------------------------------
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from . import gains, mission
+    from . import gains
+    from .plan import mapcheck
     from .sim import closedloop as sim
 
     table = gains.load(args.gains)
-    world = (sim.deformed_world(table, mission.load(args.world)) if args.world
+    world = (sim.deformed_world(table, mapcheck.load(args.world)) if args.world
              else sim.nominal_world(table))
     clearance = table.params.clearance
     starts = sim.default_starts(world, clearance, args.starts, args.seed)
@@ -948,13 +950,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import subprocess
 
     from . import gains, mission
+    from .plan import mapcheck
     from .plan import planner as plan
 
     shipped = Path(__file__).resolve().parent.parent / "missions"
     path = args.mission or shipped / "building.yaml"
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    m = mission.load(path)
+    m = mapcheck.load(path)
     print(f"1/3 planning {path} ...")
     result = plan.plan(m)
     table_path = out / f"{m.name}.gains.json"

@@ -1,8 +1,9 @@
 """Mission files (mission.md, format 1): values, a pure ``parse`` and a ``load`` that reads YAML.
 
-``parse`` checks structure and types; the geometric checks (simple polygons, tiling, goal in the
-free space) are in ``lpmav.plan.mapcheck`` and run from here, so every caller gets a fully checked
-mission. Positions are ENU metres in the mission frame.
+``parse`` checks structure and types, without shapely (``sitl_mock`` reads worlds with it); the
+geometric checks (simple polygons, tiling, goal in the free space, thickness) are
+``lpmav.plan.mapcheck.check``, which the planner's callers run (``mapcheck.load`` does both).
+Positions are ENU metres in the mission frame.
 """
 from __future__ import annotations
 
@@ -172,10 +173,8 @@ def _one_line(text: str) -> str:
 def parse(data: object, *, source: str = "") -> Mission:
     """Check a mission given as plain data (what YAML produced). Raises MissionError.
 
-    Pure: tests call it with dicts. Runs the geometric checks of ``lpmav.plan.mapcheck`` too.
+    Pure: tests call it with dicts. The geometric checks are ``lpmav.plan.mapcheck.check``.
     """
-    from .plan import mapcheck  # shapely lives there; keep it out of import-time of this module
-
     top = _mapping(data, "", source)
     _reject_unknown(top, _TOP_KEYS, "", source)
     _check_version(top, source)
@@ -205,8 +204,6 @@ def parse(data: object, *, source: str = "") -> Mission:
     mission = Mission(name=name, boundary=boundary, obstacles=obstacles, cells=cells,
                       max_cell_size=max_cell_size, objective=objective, vehicle=vehicle,
                       controller=controller, source=source)
-    mapcheck.check(mission)
-    _check_thickness(mission)
     return mission
 
 
@@ -556,7 +553,7 @@ def _check_cell_count(boundary: Polygon, max_cell_size: float, source: str) -> N
                            f"{MAX_CELLS} allowed: use at least {smallest:.3g} m")
 
 
-def _check_thickness(mission: Mission) -> None:
+def check_thickness(mission: Mission) -> None:
     """No sliver polygons: twice the area over the perimeter (a strip's width) >= MIN_THICKNESS_M.
 
     Runs after mapcheck, which names zero-area and self-intersecting polygons first.

@@ -211,8 +211,9 @@ def yaml_text(imported: Imported) -> str:
 def check(imported: Imported, out_name: str) -> None:
     """The written mission must load as it is (mission.md checks); raise MapError if not."""
     from .. import mission
+    from ..plan import mapcheck
     try:
-        mission.parse(imported.data, source=out_name)
+        mapcheck.check(mission.parse(imported.data, source=out_name))
     except MissionError as e:
         raise MapError(imported.source.name, f"the imported mission does not pass the mission "
                        f"checks ({e}); try a larger --tolerance or --min-gap") from None

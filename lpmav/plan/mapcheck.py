@@ -8,13 +8,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import shapely
 from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
 
 from ..errors import MissionError
-from ..mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon, signed_area
+from ..mission import (Goal, Mission, Patrol, PatrolCells, Point, Polygon, check_thickness,
+                       signed_area)
+from ..mission import load as load_unchecked
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,8 +40,15 @@ def free_space(mission: Mission) -> ShPolygon:
     return ShPolygon(mission.boundary, [list(o) for o in mission.obstacles])
 
 
+def load(path: str | Path) -> Mission:
+    """Read a mission file and run every check of mission.md on it. Raises MissionError."""
+    mission = load_unchecked(path)
+    check(mission)
+    return mission
+
+
 def check(mission: Mission) -> None:
-    """Run every geometric check of mission.md on a structurally valid mission."""
+    """Run every geometric check of mission.md on a structurally valid mission (``parse``'s)."""
     src = mission.source
     tol = tolerances(mission.boundary)
     check_polygon(mission.boundary, "map.boundary", src, tol)
@@ -73,6 +83,7 @@ def check(mission: Mission) -> None:
                 raise MissionError(src, f"objective.patrol_cells[{i}]",
                                    f"cell {c} appears twice; a patrol visits each cell once")
             seen.add(c)
+    check_thickness(mission)  # after the checks above, which name degenerate polygons first
 
 
 def check_polygon(polygon: Polygon, at: str, source: str, tol: Tolerances) -> None:
