@@ -12,7 +12,7 @@ import signal
 import statistics
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -378,8 +378,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print()
         progress = _Progress(f"reading {path.name}")
         try:
-            text, status = replay.report(path, check_commands=args.check, plot_path=args.plot,
-                                         csv_path=args.csv, progress=progress)
+            text, status = replay.report(path, check_commands=args.check,
+                                         figure=_flight_figure(args.plot), csv_path=args.csv,
+                                         progress=progress)
         except LpmavError as e:
             if len(args.logs) == 1 or args.debug:
                 raise
@@ -391,6 +392,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(text, flush=True)
         worst = max(worst, status)
     return worst
+
+
+def _flight_figure(path: Path | None) -> Callable[[Any, Any], str] | None:
+    """replay's figure: ``lpmav.plot.flight_figure`` to ``path`` (matplotlib only when asked)."""
+    if path is None:
+        return None
+
+    def figure(flight: Any, summary: Any) -> str:
+        from .plot import flight_figure
+        flight_figure(flight, path, summary)
+        return f"wrote {path}"
+    return figure
 
 
 # --- import -----------------------------------------------------------------------------------
@@ -1000,7 +1013,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     try:
         from .log import replay
         flight = replay.read(log_path)
-        replay.plot(flight, picture)
+        from .plot import flight_figure
+        flight_figure(flight, picture, replay.summarize(flight))
         print(f"flight log {log_path} (open it in Foxglove, or: lpmav replay {log_path}); "
               f"picture {picture}; true trajectory {truth}")
     except LpmavError as e:

@@ -285,7 +285,12 @@ def test_csv_of_an_order_2_flight_gives_u_in_m_s2(tmp_path: Path) -> None:
 
 def test_plot_writes_a_png(flown: Flown, tmp_path: Path) -> None:
     out = tmp_path / "f.png"
-    text, status = replay.report(flown.path, plot_path=out, csv_path=tmp_path / "f.csv")
+    from lpmav.plot import flight_figure
+
+    def figure(flight: replay.Flight, summary: replay.Summary) -> str:
+        flight_figure(flight, out, summary)
+        return f"wrote {out}"
+    text, status = replay.report(flown.path, figure=figure, csv_path=tmp_path / "f.csv")
     assert status == 0 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "wrote" in text
 
 

@@ -855,10 +855,15 @@ def format_check(result: CheckResult) -> str:
             f"{g.run} step {g.step})")
 
 
-def report(path: str | Path, *, check_commands: bool = False, plot_path: str | Path | None = None,
+def report(path: str | Path, *, check_commands: bool = False,
+           figure: Callable[[Flight, Summary], str] | None = None,
            csv_path: str | Path | None = None,
            progress: Progress | None = None) -> tuple[str, int]:
-    """Everything ``lpmav replay`` does: (text to print, exit status). Raises LogError."""
+    """Everything ``lpmav replay`` does: (text to print, exit status). Raises LogError.
+
+    ``figure(flight, summary)`` draws the flight and says what it wrote (the CLI passes
+    ``lpmav.plot.flight_figure``: the figure module reads records, replay does not import it).
+    """
     flight = read(path, progress=progress)
     summary = summarize(flight)
     text = [format_summary(summary)]
@@ -870,18 +875,6 @@ def report(path: str | Path, *, check_commands: bool = False, plot_path: str | P
     if csv_path is not None:
         n = write_csv(flight, csv_path)
         text.append(f"wrote {csv_path} ({n} rows)")
-    if plot_path is not None:
-        plot(flight, plot_path, summary=summary)
-        text.append(f"wrote {plot_path}")
+    if figure is not None:
+        text.append(figure(flight, summary))
     return "\n".join(text), status
-
-
-# --- plot -------------------------------------------------------------------------------------
-
-def plot(flight: Flight, path: str | Path, *, summary: Summary | None = None) -> None:
-    """Floor plan with the trajectory coloured by cell and the events marked; speed and distance
-    to the goal (or to the exit face) over time (``lpmav.plot.flight_figure``). Raises LogError
-    if the file cannot be written."""
-    from ..plot import flight_figure  # matplotlib only when plotting
-
-    flight_figure(flight, path, summary or summarize(flight))
