@@ -17,7 +17,7 @@ perfect. While it flies, the resident memory of the ``lpmav fly`` process is sam
   ``--max-missed-pct`` percent of all ticks; and no setpoint ever sent on fixes older than the
   fix timeout (``/lpmav/fixes`` ages of every moving setpoint);
 - **safety**: every airborne point of the mock's ``--truth`` inside the world's free space
-  (``tests/e2e/test_fly.min_clearance``, the tests' own judge);
+  (``sitl_mock.judge.min_clearance``, the tests' own judge);
 - **the log**: ``lpmav replay LOG --check`` passes (every command re-computed identically).
 
 Exit status 0 when every check passes, 1 otherwise; ``--json`` writes the numbers.
@@ -42,8 +42,8 @@ sys.path.insert(0, str(ROOT))
 from lpmav import cli
 from lpmav.log import replay
 from lpmav.mission import load
-from tests.e2e.test_fly import laps as count_laps
-from tests.e2e.test_fly import free_udp_port, load_truth, min_clearance, stop
+from sitl_mock.judge import free_udp_port, load_truth, min_clearance, stop
+from sitl_mock.judge import laps as count_laps
 
 MISSION = ROOT / "missions" / "patrol.yaml"
 FIX_TIMEOUT_S = 0.3

@@ -10,16 +10,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from shapely.geometry import Polygon
-from shapely.geometry.base import BaseGeometry
 
 from ..errors import MapError, MissionError
 from .clean import Cleaned, CleanOptions, clean, vertex_count
+from .source import Kind, Source
 
 Point = tuple[float, float]
-Kind = Literal["grid", "dxf", "geojson"]
 #: Default margin (m) added to twice the clearance for --min-gap.
 GAP_MARGIN_M = 0.2
 
@@ -45,17 +44,6 @@ class ImportOptions:
     origin_latlon: tuple[float, float] | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class Source:
-    """A raw free space read from a file, with what the header and the plot say about it."""
-
-    kind: Kind
-    name: str                     # the file name
-    free: BaseGeometry            # mission frame, m
-    describe: str                 # one line: what the file is
-    unit_m: float                 # a pixel (grid) or 0 (drawing): sets the default tolerance
-    notes: tuple[str, ...] = ()   # warnings to print
-    backdrop: Any = None          # for --plot: the grid (values, extent, transform) or outlines
 
 
 @dataclass(frozen=True, slots=True)

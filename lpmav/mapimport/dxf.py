@@ -18,7 +18,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 
 from ..errors import MapError
-from . import Source
+from .source import Source
 
 #: $INSUNITS codes -> metres per unit (0 = unitless needs --scale).
 INSUNITS_M = {1: 0.0254, 2: 0.3048, 4: 0.001, 5: 0.01, 6: 1.0, 14: 0.1}

@@ -18,7 +18,7 @@ import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
 
 from ..errors import MapError
-from . import Source
+from .source import Source
 
 WGS84_A = 6378137.0
 WGS84_F = 1.0 / 298.257223563

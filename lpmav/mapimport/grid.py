@@ -24,7 +24,7 @@ import yaml
 from shapely.geometry import Polygon
 
 from ..errors import MapError
-from . import Source
+from .source import Source
 
 Mode = Literal["trinary", "scale", "raw"]
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1

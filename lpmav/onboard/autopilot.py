@@ -18,7 +18,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -26,7 +26,6 @@ from .link import Link, guided_mode, hold_mode
 from .vehicle import Telemetry
 
 if TYPE_CHECKING:
-    from .fly import FlyOptions
     from ..gains import GainTable
 
 #: Arm-and-takeoff rounds on ArduPilot when it disarms on the ground (DISARM_DELAY) before a
@@ -54,11 +53,34 @@ class Aborted(Exception):
         self.reason, self.status, self.recover = reason, status, recover
 
 
+class SequenceOptions(Protocol):
+    """What the sequences read of ``fly.FlyOptions`` (a protocol: this module is below fly)."""
+
+    @property
+    def no_arm(self) -> bool: ...
+    @property
+    def on_goal(self) -> Literal["hold", "land"]: ...
+    @property
+    def on_abort(self) -> Literal["hold", "land"]: ...
+    @property
+    def link_timeout_s(self) -> float: ...
+    @property
+    def arm_timeout_s(self) -> float: ...
+    @property
+    def takeoff_timeout_s(self) -> float: ...
+    @property
+    def pilot_wait_s(self) -> float: ...
+    @property
+    def land_timeout_s(self) -> float: ...
+    @property
+    def start_attempts(self) -> int: ...
+
+
 class Sequences(ABC):
     """The start and stop sequences of a flight (mixed into ``lpmav.onboard.fly.Flight``, which provides
     the attributes and the four abstract methods: its message pump, events and checks)."""
 
-    o: FlyOptions
+    o: SequenceOptions
     tm: Telemetry
     link: Link
     table: GainTable

@@ -136,6 +136,8 @@ class Recorder(Protocol):
 class Flight(Sequences):
     """One flight of a gain table over a link. ``run()`` returns the Outcome."""
 
+    o: FlyOptions
+
     def __init__(self, table: GainTable, link: Link, options: FlyOptions = FlyOptions(), *,
                  clock: Callable[[], float] = time.monotonic, say: Say = print,
                  status: Say | None = None, recorder: Recorder | None = None) -> None:
