@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any
 
 from .errors import GainsError
+from .polygon import Point, convex, signed_area
 
 FORMAT = 1
-Point = tuple[float, float]
 Matrix = tuple[tuple[float, ...], ...]
 
 
@@ -383,7 +383,7 @@ def _cell(rd: _Reader, raw: object, i: int, order: int, n_landmarks: int, n_cell
     vertices = tuple(rd.point(v, f"{at}.vertices[{k}]")
                      for k, v in enumerate(rd.list(rd.key(c, "vertices", at), f"{at}.vertices")))
     k = len(vertices)
-    if k < 3 or _signed_area(vertices) <= 0:
+    if k < 3 or signed_area(vertices) <= 0:
         raise rd.fail(f"{at}.vertices", "expected a counter-clockwise polygon of >= 3 vertices")
     nb = rd.mapping(rd.key(c, "neighbors", at), f"{at}.neighbors")
     neighbors = []
@@ -477,7 +477,7 @@ def _check_cells(rd: _Reader, cells: tuple[CellGains, ...], ids: dict[Point, int
                               "controller locates cells by their vertex landmarks)")
         if len(set(c.vertices)) != len(c.vertices):
             raise rd.fail(f"{at}.vertices", "a vertex is repeated; expected distinct vertices")
-        if not _convex(c.vertices):
+        if not convex(c.vertices):
             raise rd.fail(f"{at}.vertices", "expected a convex polygon (cells are convex)")
         if len(set(c.landmark_ids)) != len(c.landmark_ids):
             raise rd.fail(f"{at}.landmark_ids", "expected distinct landmark ids")
@@ -494,26 +494,3 @@ def _check_cells(rd: _Reader, cells: tuple[CellGains, ...], ids: dict[Point, int
                 raise rd.fail(f"cells[{c.id}].neighbors.{face}", f"cell {other} does not share "
                               f"face {face} ({list(c.vertices[face])} to "
                               f"{list(c.vertices[(face + 1) % len(ring)])})")
-
-
-def _convex(poly: Sequence[Point]) -> bool:
-    """Counter-clockwise and convex, collinear vertices allowed, winding once round.
-
-    >>> _convex(((0, 0), (1, 0), (2, 0), (2, 1))), _convex(((0, 0), (2, 0), (1, 0.1), (1, 1)))
-    (True, False)
-    """
-    n, turning = len(poly), 0.0
-    for k in range(n):
-        (ax, ay), (bx, by), (cx, cy) = poly[k - 1], poly[k], poly[(k + 1) % n]
-        ux, uy, wx, wy = bx - ax, by - ay, cx - bx, cy - by
-        cross, dot = ux * wy - uy * wx, ux * wx + uy * wy
-        # a relative test (the sine of the turn), as mapcheck.reflex_vertex
-        if cross < -1e-9 * math.hypot(ux, uy) * math.hypot(wx, wy):
-            return False
-        turning += math.atan2(cross, dot)
-    return abs(turning - 2 * math.pi) < 1e-6  # a pentagram turns left everywhere, twice round
-
-
-def _signed_area(poly: Sequence[Point]) -> float:
-    return 0.5 * sum(poly[k][0] * poly[(k + 1) % len(poly)][1] - poly[(k + 1) % len(poly)][0] *
-                     poly[k][1] for k in range(len(poly)))

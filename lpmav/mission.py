@@ -20,9 +20,7 @@ from typing import Any
 import yaml
 
 from .errors import MissionError
-
-Point = tuple[float, float]
-Polygon = tuple[Point, ...]
+from .polygon import Point, Polygon, signed_area
 
 #: Bounds on what a file may ask for; beyond them planning would take minutes or gigabytes.
 MAX_FILE_BYTES = 64 * 1024 * 1024
@@ -569,16 +567,6 @@ def check_thickness(mission: Mission) -> None:
             raise MissionError(mission.source, at, f"a sliver: {thickness:.3g} m thick (twice "
                                f"its area over its perimeter); at least {MIN_THICKNESS_M:g} m "
                                "expected (remove it or widen it)")
-
-
-def signed_area(poly: Sequence[Point]) -> float:
-    """Shoelace area, positive for counter-clockwise vertices (m^2)."""
-    s = 0.0
-    n = len(poly)
-    for k in range(n):
-        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
-        s += x0 * y1 - x1 * y0
-    return 0.5 * s
 
 
 def _check_size(boundary: Polygon, obstacles: tuple[Polygon, ...],

@@ -27,7 +27,7 @@ from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
 from .errors import LogError  # noqa: E402
 from .gains import FaceExit, GainTable, GoalObjective, PatrolObjective  # noqa: E402
-from .plan.geometry import centroid  # noqa: E402
+from .polygon import centroid  # noqa: E402
 from .log.replay import (ControlRecord, EventRecord, Flight, Point, StateRecord,  # noqa: E402
                      Summary, by_run, timestamps)
 

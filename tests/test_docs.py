@@ -189,7 +189,7 @@ def test_the_javascript_reader_gives_lpmavs_commands(mission_name, tmp_path):
     from lpmav import gains
     from lpmav.plan import planner as plan
     from lpmav.onboard.control import Controller
-    from lpmav.plan.geometry import centroid
+    from lpmav.polygon import centroid
 
     table = plan.plan(mission.load(ROOT / "missions" / f"{mission_name}.yaml")).table
     path = tmp_path / "t.gains.json"

@@ -31,10 +31,10 @@ from . import recorder as L
 from ..onboard.control import Command, Controller
 from ..errors import GainsError, LogError
 from ..gains import GainTable, from_dict
+from ..polygon import Point
 
 Progress = Callable[[int, int], None]
 Fix = tuple[float, float]
-Point = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
 _NS = 1e-9

@@ -15,10 +15,10 @@ from typing import Any
 from shapely.geometry import Polygon
 
 from ..errors import MapError, MissionError
+from ..polygon import Point
 from .clean import Cleaned, CleanOptions, clean, vertex_count
 from .source import Kind, Source
 
-Point = tuple[float, float]
 #: Default margin (m) added to twice the clearance for --min-gap.
 GAP_MARGIN_M = 0.2
 

@@ -33,8 +33,8 @@ from shapely.geometry import Point as ShPoint
 from shapely.geometry.base import BaseGeometry
 
 from ..errors import MapError
+from ..polygon import Point
 
-Point = tuple[float, float]
 #: Walls closer than this (m) after simplification are opened apart (mission.md: obstacles apart).
 SEPARATION_M = 1e-4
 #: Main wall directions within this (degrees) of the map's axes are taken as the axes.

@@ -17,7 +17,8 @@ from shapely.geometry import Polygon as ShPolygon
 
 from ..errors import MissionError
 from .mapcheck import free_space, tolerances
-from ..mission import Goal, Mission, Point, Polygon, landmarks, signed_area
+from ..mission import Goal, Mission, landmarks
+from ..polygon import Point, Polygon, centroid, diameter, signed_area
 
 #: Largest angle at the goal (radians) of a piece made by the goal split; strictly < pi keeps the
 #: goal an equilibrium (paper, Proposition 3: the cone at the goal must be proper).
@@ -930,29 +931,6 @@ def outward_normal(cell: Polygon, face: int) -> tuple[float, float]:
     return (dy / norm, -dx / norm)
 
 
-def centroid(poly: Sequence[Point]) -> Point:
-    """Area centroid of a simple polygon."""
-    a = signed_area(poly)
-    if a == 0:
-        xs, ys = zip(*poly)
-        return (sum(xs) / len(xs), sum(ys) / len(ys))
-    cx = cy = 0.0
-    n = len(poly)
-    for k in range(n):
-        (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
-        w = x0 * y1 - x1 * y0
-        cx += (x0 + x1) * w
-        cy += (y0 + y1) * w
-    return (cx / (6 * a), cy / (6 * a))
-
-
-def diameter(poly: Sequence[Point]) -> float:
-    """Largest distance between two vertices (m)."""
-    pts = np.asarray(poly, dtype=float)
-    diff = pts[:, None, :] - pts[None, :, :]
-    return float(np.sqrt((diff ** 2).sum(axis=2)).max())
-
-
 def check_goal_vertex(dec: Decomposition, goal: Point, source: str) -> int:
     """Landmark id of the goal in a decomposition; raises MissionError if it is not a vertex."""
     try:
@@ -960,16 +938,3 @@ def check_goal_vertex(dec: Decomposition, goal: Point, source: str) -> int:
     except ValueError:
         raise MissionError(source, "objective.goal", "the goal is not a vertex of any cell after "
                            "the goal split (internal error; please report)") from None
-
-
-def min_width(poly: Sequence[Point]) -> float:
-    """Width of a convex polygon (m): the least distance between two parallel lines enclosing it,
-    attained with one line along an edge."""
-    pts = np.asarray(poly, dtype=float)
-    edges = np.roll(pts, -1, axis=0) - pts
-    lengths = np.hypot(edges[:, 0], edges[:, 1])
-    keep = lengths > 0
-    normals = np.stack([edges[keep, 1], -edges[keep, 0]], axis=1) / lengths[keep, None]
-    offsets = np.einsum("ek,vk->ev", normals, pts) - np.einsum("ek,ek->e", normals,
-                                                              pts[keep])[:, None]
-    return float(np.abs(offsets).max(axis=1).min()) if len(normals) else 0.0

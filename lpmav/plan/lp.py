@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import LpmavError, SolverError
 from .highs import L1Stage, Lp, ProgressStage, solve_then_l1
-from ..mission import Point
+from ..polygon import Point
 
 #: A later stage may give up this much of an earlier stage's optimum, relative to
 #: max(1, |optimum|) (the L1 stage of the last objective, stage B of S_l*).

@@ -15,9 +15,9 @@ import shapely
 from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
 
 from ..errors import MissionError
-from ..mission import (Goal, Mission, Patrol, PatrolCells, Point, Polygon, check_thickness,
-                       signed_area)
+from ..mission import Goal, Mission, Patrol, PatrolCells, check_thickness
 from ..mission import load as load_unchecked
+from ..polygon import Point, Polygon, signed_area
 
 
 @dataclass(frozen=True, slots=True)

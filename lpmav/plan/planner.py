@@ -12,7 +12,8 @@ from ..errors import (CellInfeasible, LpmavError, MissionError, NoProgress, Plan
                       SolverError)
 from ..gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
-from .geometry import Decomposition, decompose, diameter, min_width, routable
+from ..polygon import diameter, min_width
+from .geometry import Decomposition, decompose, routable
 from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, Infeasible, LpParams, Outcome,
                  centred, solve_cells)
 from .lpdiag import _ceil3, _floor3, diagnose, no_progress, progress_limits

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 from ..errors import MissionError
 from ..gains import Exit, FaceExit, GoalExit
-from .geometry import Decomposition, centroid
-from ..mission import Goal, Mission, Patrol, PatrolCells, Point
+from .geometry import Decomposition
+from ..mission import Goal, Mission, Patrol, PatrolCells
+from ..polygon import Point, centroid
 
 
 @dataclass(frozen=True, slots=True)

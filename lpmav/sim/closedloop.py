@@ -21,8 +21,9 @@ import shapely
 from ..onboard.control import Command, Controller
 from ..errors import MissionError
 from ..gains import GainTable, GoalObjective, PatrolObjective
-from ..plan.geometry import build, centroid
-from ..mission import Mission, Point, Polygon, signed_area
+from ..plan.geometry import build
+from ..mission import Mission
+from ..polygon import Point, Polygon, centroid, signed_area
 
 #: Judge tolerance (m): lp.md.
 WALL_TOL_M = 1e-6
