@@ -27,8 +27,8 @@ from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
 from .errors import LogError  # noqa: E402
 from .gains import FaceExit, GainTable, GoalObjective, PatrolObjective  # noqa: E402
-from .polygon import centroid  # noqa: E402
-from .log.replay import (ControlRecord, EventRecord, Flight, Point, StateRecord,  # noqa: E402
+from .polygon import Point, centroid  # noqa: E402
+from .log.replay import (ControlRecord, EventRecord, FlightLog, StateRecord,  # noqa: E402
                      Summary, by_run, timestamps)
 
 _WALL = "#222222"
@@ -308,7 +308,7 @@ def _mark(e: EventRecord) -> _Mark | None:
             "done": _Mark("D", _OK, "mission done", 6.0)}.get(e.kind)
 
 
-def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
+def flight_figure(flight: FlightLog, path: str | Path, summary: Summary) -> None:
     """A recorded run: floor plan with the trajectory coloured by cell and the flight's events;
     speed and distance to the goal (or to the exit face) over time."""
     table = flight.table
@@ -361,7 +361,7 @@ def flight_figure(flight: Flight, path: str | Path, summary: Summary) -> None:
     _save(fig, path, 110)
 
 
-def _draw_monitor(ax_d: Any, flight: Flight) -> None:
+def _draw_monitor(ax_d: Any, flight: FlightLog) -> None:
     """The certificate monitor (lpmav fly with landmark fixes): how far the cell's observed
     landmarks are from the table's layout, against the cell's certified margin, on a right axis."""
     t0 = min(timestamps(flight.controls, flight.states, flight.events))
@@ -376,7 +376,7 @@ def _draw_monitor(ax_d: Any, flight: Flight) -> None:
     ax_m.legend(fontsize=7.5, loc="upper right")
 
 
-def _flight_title(flight: Flight, summary: Summary) -> str:
+def _flight_title(flight: FlightLog, summary: Summary) -> str:
     result = ("TRUNCATED (the recorder did not close the log)" if summary.truncated
               else summary.outcome or "no outcome recorded")
     what = "simulation" if flight.kind == "sim" else "flight"
@@ -396,7 +396,7 @@ def _run_handles(many: bool, lost: bool, marks: dict[str, _Mark]) -> list[Any]:
     return out
 
 
-def _unmarked_warnings(flight: Flight) -> list[str]:
+def _unmarked_warnings(flight: FlightLog) -> list[str]:
     """Warnings of the log that are not flight events (e.g. the setpoint-timeout advice at
     connect): named under the figure, not drawn on the path."""
     seen: dict[str, str] = {}

@@ -32,10 +32,10 @@ def test_only_events_of_the_flight_are_drawn(event, drawn):
 
 
 def test_connect_warnings_are_named_under_the_figure_not_drawn():
-    from lpmav.log.replay import Flight
+    from lpmav.log.replay import FlightLog
     events = (_event("link-cut", "warning", "GUID_TIMEOUT is 3 s"),
               _event("failsafe", "warning", "fixes stale: hovering"))
-    flight = Flight("f.mcap", (), (), None, None, None, None, None, (), (), (), events, (), (),
+    flight = FlightLog("f.mcap", (), (), None, None, None, None, None, (), (), (), events, (), (),
                     False, None, 0)
     assert plot._unmarked_warnings(flight) == ["note (link-cut, not drawn): GUID_TIMEOUT is 3 s"]
 

@@ -287,7 +287,7 @@ def test_plot_writes_a_png(flown: Flown, tmp_path: Path) -> None:
     out = tmp_path / "f.png"
     from lpmav.plot import flight_figure
 
-    def figure(flight: replay.Flight, summary: replay.Summary) -> str:
+    def figure(flight: replay.FlightLog, summary: replay.Summary) -> str:
         flight_figure(flight, out, summary)
         return f"wrote {out}"
     text, status = replay.report(flown.path, figure=figure, csv_path=tmp_path / "f.csv")

@@ -91,7 +91,7 @@ class EventRecord:
 
 
 @dataclass(frozen=True, slots=True)
-class Flight:
+class FlightLog:
     """Everything ``replay`` uses from one log. Records are in file (= time) order."""
 
     source: str
@@ -242,7 +242,7 @@ _DECODERS: dict[str, Callable[[_Collector, int, dict[str, Any]], None]] = {
     L.TOPIC_EVENTS: _event, L.TOPIC_MAVLINK_OUT: _mavlink_out, L.TOPIC_MONITOR: _monitor}
 
 
-def read(path: str | Path, *, progress: Progress | None = None) -> Flight:
+def read(path: str | Path, *, progress: Progress | None = None) -> FlightLog:
     """Read a log made by ``lpmav.log.recorder.Recorder``. Raises LogError if it is not one.
 
     ``progress(bytes_read, total_bytes)`` is called as the scan goes.
@@ -294,7 +294,7 @@ def _why(e: Exception, f: io.BufferedReader, size: int) -> str:
     return f"unreadable record before byte {f.tell()} of {size} ({type(e).__name__}: {e})"
 
 
-def _flight(c: _Collector, problem: str | None, size: int) -> Flight:
+def _flight(c: _Collector, problem: str | None, size: int) -> FlightLog:
     meta = c.metadata.get("lpmav")
     if meta is None:
         raise LogError(c.source, "cut short before its first records: nothing was recorded"
@@ -310,7 +310,7 @@ def _flight(c: _Collector, problem: str | None, size: int) -> Flight:
         except (ValueError, GainsError) as e:
             raise LogError(c.source, f"the stored gain table is unreadable: {e}") from None
     world_cells, world_goal = _world(c)
-    return Flight(
+    return FlightLog(
         source=c.source, metadata=tuple(sorted(meta.items())),
         end_metadata=tuple(sorted(c.metadata.get("lpmav.end", {}).items())), table=table,
         gains_json=gains_json, mission_yaml=c.attachments.get("mission.yaml"),
@@ -399,7 +399,7 @@ class Summary:
     monitor: str | None = None  # the certificate monitor's line (flights with landmark fixes)
 
 
-def summarize(flight: Flight, *, dropout_s: float | None = None) -> Summary:
+def summarize(flight: FlightLog, *, dropout_s: float | None = None) -> Summary:
     """Summarise every run of a log.
 
     ``dropout_s``: a needed landmark unheard longer than this is a dropout (default: the
@@ -447,7 +447,7 @@ def monitor_line(checks: Sequence[tuple[int, int, float, float | None]]) -> str 
 _Group = tuple[list[ControlRecord], list[StateRecord], list[FixesRecord], list[EventRecord]]
 
 
-def by_run(flight: Flight) -> dict[int, _Group]:
+def by_run(flight: FlightLog) -> dict[int, _Group]:
     groups: dict[int, _Group] = {}
 
     def group(run: int) -> _Group:
@@ -472,7 +472,7 @@ def timestamps(*groups: Sequence[ControlRecord] | Sequence[StateRecord] | Sequen
     return [x.t_ns for g in groups for x in g]
 
 
-def free_space(flight: Flight) -> Any:
+def free_space(flight: FlightLog) -> Any:
     """The free space (shapely): union of the world's cells if recorded, else the table's."""
     import shapely
 
@@ -632,7 +632,7 @@ class CheckResult:
 _FIELDS = ("cell", "status", "velocity", "accel", "u", "exit_distance_m")
 
 
-def check(flight: Flight) -> CheckResult:
+def check(flight: FlightLog) -> CheckResult:
     """Re-run the controller on every recorded step and compare. Raises LogError if impossible."""
     table = flight.table
     if table is None:
@@ -703,7 +703,7 @@ CSV_COLUMNS_ORDER2 = ("run", "step", "t_s", "cell", "status", "u_east_m_s2", "u_
                       *CSV_COLUMNS[7:])
 
 
-def csv_columns(flight: Flight) -> tuple[str, ...]:
+def csv_columns(flight: FlightLog) -> tuple[str, ...]:
     """The header of ``flight``'s CSV (the unit of ``u`` follows the table's order)."""
     return CSV_COLUMNS_ORDER2 if flight.table is not None and flight.table.order == 2 \
         else CSV_COLUMNS
@@ -727,7 +727,7 @@ def _attitude_deg(flu: Vec3) -> tuple[str, str, str]:
     return _g(math.degrees(roll)), _g(-math.degrees(pitch)), _g(heading)
 
 
-def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
+def csv_rows(flight: FlightLog) -> Iterator[tuple[object, ...]]:
     """One row per control step, with the latest state of its run (columns: ``csv_columns``)."""
     latest: dict[int, StateRecord] = {}
     states = iter(flight.states)
@@ -752,7 +752,7 @@ def csv_rows(flight: Flight) -> Iterator[tuple[object, ...]]:
                *sent, *target, len(c.fixes), *state)
 
 
-def write_csv(flight: Flight, path: str | Path) -> int:
+def write_csv(flight: FlightLog, path: str | Path) -> int:
     """Write ``csv_rows`` with a header; returns the number of rows. Raises LogError."""
     path = Path(path)
     try:
@@ -856,7 +856,7 @@ def format_check(result: CheckResult) -> str:
 
 
 def report(path: str | Path, *, check_commands: bool = False,
-           figure: Callable[[Flight, Summary], str] | None = None,
+           figure: Callable[[FlightLog, Summary], str] | None = None,
            csv_path: str | Path | None = None,
            progress: Progress | None = None) -> tuple[str, int]:
     """Everything ``lpmav replay`` does: (text to print, exit status). Raises LogError.

@@ -36,6 +36,7 @@ from .control import Command, Controller
 from .approach import FinalApproach
 from .autopilot import SETPOINT_TIMEOUT_PARAM, Aborted, Outcome, Sequences
 from .fixgate import FixGate, GateOptions
+from .laps import LapCounter
 from ..gains import GainTable, GoalExit, GoalObjective, PatrolObjective
 from .link import Link, decode_fix, guided_mode
 from .loopstats import LoopStats
@@ -246,7 +247,7 @@ class Flight(Sequences):
         lost_since: float | None = None
         goal = _GoalWatch(self.o.goal_hold_s, self.o.goal_tolerance_m or self.ctl.goal_tolerance_m,
                           self.o.goal_speed_m_s)
-        laps = _LapCounter(self._cycle)
+        laps = LapCounter(self._cycle)
         last_cell: int | None = None
         self.streaming = False  # from here every setpoint is the loop's own
         last_tick = -math.inf
@@ -679,25 +680,3 @@ class _GoalWatch:
                            / half, sum(w[2] for w in second) / len(second)
                            - sum(w[2] for w in first) / half)
         return span > 0 and moved / span < self.speed_m_s
-
-
-class _LapCounter:
-    """Counts laps of the patrol cycle from the controller's cell transitions."""
-
-    def __init__(self, cycle: tuple[int, ...]) -> None:
-        self.next = {c: cycle[(k + 1) % len(cycle)] for k, c in enumerate(cycle)}
-        self.n = len(cycle)
-        self.steps = 0
-        self.last: int | None = None
-
-    @property
-    def laps(self) -> int:
-        return self.steps // self.n if self.n else 0
-
-    def update(self, cell: int) -> bool:
-        counted = self.last is not None and self.next.get(self.last) == cell
-        self.steps += counted
-        self.last = cell
-        return counted and self.steps % self.n == 0
-
-

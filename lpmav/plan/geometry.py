@@ -1,9 +1,11 @@
 """Convex cells of the free space: auto decomposition, goal split, landmarks, neighbours, corners.
 
-Cells are tuples of ``(east, north)`` vertices. The auto decomposition is shapely's constrained
-Delaunay triangulation, merged greedily into convex cells (Hertel-Mehlhorn, longest diagonal
-first), cells larger than ``max_cell_size`` (their diameter) cut on a grid aligned with their
-minimum rotated rectangle, and T-junctions repaired so that neighbours share whole edges.
+Cells are tuples of ``(east, north)`` vertices. The auto decomposition (``auto_cells``): a
+boundary layer of convex quadrilaterals along every wall (``layered_mesh``: a spur from each wall
+vertex along its bisector, consecutive spur ends joined, so every cell at a wall has a wall face
+there), the inside triangulated (scipy's Delaunay, with the goal and, under ``max_cell_size``, a
+lattice as Steiner points), then merged greedily into convex cells (Hertel-Mehlhorn, longest
+shared edge first) within ``max_cell_size`` (cell diameter), every shared vertex a strict corner.
 """
 from __future__ import annotations
 
@@ -131,7 +133,7 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
     ``max_cell_size``. Pieces whose centroid lies in one of the ``unmerged`` polygons are not
     merged: the planner re-splits a cell that fails its LP this way (smaller cells, other exits).
     """
-    free = free_space(mission)
+    free = free_space(mission.boundary, mission.obstacles)
     tol = tolerances(mission.boundary).length
     limit = mission.max_cell_size
     goal = mission.objective.point if isinstance(mission.objective, Goal) else None
@@ -929,12 +931,3 @@ def outward_normal(cell: Polygon, face: int) -> tuple[float, float]:
     dx, dy = x1 - x0, y1 - y0
     norm = math.hypot(dx, dy)
     return (dy / norm, -dx / norm)
-
-
-def check_goal_vertex(dec: Decomposition, goal: Point, source: str) -> int:
-    """Landmark id of the goal in a decomposition; raises MissionError if it is not a vertex."""
-    try:
-        return dec.landmarks.index((float(goal[0]), float(goal[1])))
-    except ValueError:
-        raise MissionError(source, "objective.goal", "the goal is not a vertex of any cell after "
-                           "the goal split (internal error; please report)") from None

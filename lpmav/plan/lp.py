@@ -786,17 +786,6 @@ def control(cell: CellSpec, K1: np.ndarray, K2: np.ndarray, X: np.ndarray) -> np
     return out
 
 
-def certify(cell: CellSpec, params: LpParams, sol: CellSolution) -> float:
-    """Largest violation (>= 0) of any lp.md constraint at any vertex of X by the solution.
-
-    ``solve_cells`` computes the same on the centred cell (``CellSolution.violation``).
-    """
-    rc = robust_constraints(cell, params)
-    K1, K2 = np.asarray(sol.K1), np.asarray(sol.K2) if sol.K2 else np.zeros((0, 0))
-    vals = constraint_values(cell, params, rc, K1, K2)
-    return float(max(0.0, vals.max()))
-
-
 def _margins(rows: _Rows, params: LpParams, K1: np.ndarray, tight: np.ndarray,
              depth: np.ndarray, s_l: np.ndarray) -> list[Margins]:
     shape = rows.shape
@@ -861,11 +850,3 @@ def centred(cell: CellSpec) -> CellSpec:
 
     return replace(cell, vertices=tuple(map(move, cell.vertices)),
                    landmarks=tuple(map(move, cell.landmarks)))
-
-
-def spec_from_polygon(vertices: Sequence[Point], *, exit_face: int | None,
-                      goal_vertex: int | None = None, wall: Sequence[bool] | None = None) -> CellSpec:
-    """A CellSpec whose landmarks are its own vertices (tests and tools)."""
-    verts = tuple((float(x), float(y)) for x, y in vertices)
-    return CellSpec(vertices=verts, landmarks=verts, exit_face=exit_face, goal_vertex=goal_vertex,
-                    wall=tuple(wall) if wall is not None else (True,) * len(verts))

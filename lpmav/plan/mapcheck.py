@@ -35,9 +35,9 @@ def tolerances(boundary: Polygon) -> Tolerances:
     return Tolerances(length=1e-9 * extent, area=1e-9 * extent * extent)
 
 
-def free_space(mission: Mission) -> ShPolygon:
+def free_space(boundary: Polygon, obstacles: Sequence[Polygon]) -> ShPolygon:
     """The free space: the boundary minus the obstacles (a valid shapely polygon)."""
-    return ShPolygon(mission.boundary, [list(o) for o in mission.obstacles])
+    return ShPolygon(boundary, [list(o) for o in obstacles])
 
 
 def load(path: str | Path) -> Mission:
@@ -61,7 +61,7 @@ def check(mission: Mission) -> None:
             raise MissionError(src, f"map.obstacles[{i}]", f"{what} map.boundary; obstacles must "
                                "lie strictly inside the boundary")
     _check_obstacles_apart(mission.obstacles, src, tol)
-    free = free_space(mission)
+    free = free_space(mission.boundary, mission.obstacles)
     if mission.cells is not None:
         check_cells(mission.cells, free, src, tol)
     objective = mission.objective

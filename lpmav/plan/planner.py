@@ -12,12 +12,12 @@ from ..errors import (CellInfeasible, LpmavError, MissionError, NoProgress, Plan
                       SolverError)
 from ..gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
-from ..polygon import diameter, min_width
+from ..polygon import Polygon, diameter, min_width
 from .geometry import Decomposition, decompose, routable
 from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, Infeasible, LpParams, Outcome,
                  centred, solve_cells)
 from .lpdiag import _ceil3, _floor3, diagnose, no_progress, progress_limits
-from ..mission import Goal, Mission, Polygon
+from ..mission import Goal, Mission
 from .parallel import Pool
 from .route import Routing, face_between, route
 

@@ -19,6 +19,7 @@ import numpy as np
 import shapely
 
 from ..onboard.control import Command, Controller
+from ..onboard.laps import LapCounter
 from ..errors import MissionError
 from ..gains import GainTable, GoalObjective, PatrolObjective
 from ..plan.geometry import build
@@ -239,7 +240,7 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
     true_cell = _true_cell(polys, p, None, table)
     ts, ps, vs, cells, commands, fix_log = [0.0], [tuple(p)], [tuple(v)], [true_cell], [], []
     cycle = table.objective.cycle if isinstance(table.objective, PatrolObjective) else ()
-    lap = _LapCounter(cycle, options.laps)
+    lap = LapCounter(cycle)
     settled_since: float | None = None
     outcome, t_goal = "timeout", None
     steps = int(round(options.t_max_s / dt))
@@ -288,7 +289,7 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
             if settled_since is not None and t - settled_since >= options.settle_s:
                 outcome, t_goal = "goal", settled_since
                 break
-        elif lap.update(true_cell):
+        elif lap.update(true_cell) and lap.laps >= options.laps:
             outcome, t_goal = "lap", t
             break
     P = np.asarray(ps)
@@ -314,24 +315,6 @@ def simulate_many(table: GainTable, world: World, starts: Sequence[Point],
         if progress is not None:
             progress(i + 1, len(starts))
     return runs
-
-
-class _LapCounter:
-    """Counts forward transitions along the patrol cycle; a lap is ``len(cycle)`` of them."""
-
-    def __init__(self, cycle: tuple[int, ...], laps: int) -> None:
-        self.next = {c: cycle[(k + 1) % len(cycle)] for k, c in enumerate(cycle)}
-        self.need = laps * len(cycle)
-        self.count = 0
-        self.last: int | None = None
-
-    def update(self, cell: int | None) -> bool:
-        if cell is None or cell == self.last:
-            return False
-        if self.last is not None and self.next.get(self.last) == cell:
-            self.count += 1
-        self.last = cell
-        return bool(self.next) and self.count >= self.need
 
 
 def _visibility(table: GainTable) -> list[tuple[int, ...]]:

@@ -265,7 +265,7 @@ def ignored(flight: Flight) -> dict[str, int]:
             for m in re.finditer(r"(\d+) (.+?)(?=, \d+ |$)", line[len("ignored: "):])}
 
 
-def rejected_events(log: replay.Flight) -> str:
+def rejected_events(log: replay.FlightLog) -> str:
     return "\n".join(e.text for e in log.events if e.kind == "rejected")
 
 
@@ -285,7 +285,7 @@ def log_plaintext(path: Path) -> bytes:
     return b"\n".join(parts)
 
 
-def assert_inputs_clean(log: replay.Flight, n_landmarks: int) -> int:
+def assert_inputs_clean(log: replay.FlightLog, n_landmarks: int) -> int:
     """No logged controller input is an injected fix; returns the number of steps checked."""
     assert log.controls, "no controller steps logged"
     for c in log.controls:
