@@ -1,13 +1,39 @@
 """Every error lpmav raises on purpose. Each carries the facts as attributes and its CLI exit status."""
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 
 class LpmavError(Exception):
-    """Base of every error lpmav raises on purpose."""
+    """Base of every error lpmav raises on purpose.
+
+    Picklable (``plan.parallel`` sends them between processes): a copy is built again from the
+    facts its class was given, not from its message.
+
+    >>> import pickle
+    >>> e = pickle.loads(pickle.dumps(SolverError(3, "stage 1", "kUnbounded")))
+    >>> (type(e).__name__, e.cell, e.stage, e.status, str(e))
+    ('SolverError', 3, 'stage 1', 'kUnbounded', 'cell 3: LP stage 1: HiGHS returned kUnbounded')
+    """
 
     exit_status: ClassVar[int] = 1
+    _facts: tuple[tuple[Any, ...], dict[str, Any]]
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Self:
+        self = super().__new__(cls, *args)
+        self._facts = (args, kwargs)
+        return self
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        args, kwargs = self._facts
+        return (_rebuild, (type(self), args, kwargs))
+
+
+def _rebuild(cls: type[LpmavError], args: tuple[Any, ...], kwargs: dict[str, Any]) -> LpmavError:
+    return cls(*args, **kwargs)
 
 
 class MissionError(LpmavError):

@@ -20,8 +20,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from ..errors import CellInfeasible, LpmavError, SolverError
-from .lp import CellSolution, CellSpec, Infeasible, LpParams, Outcome, solve_cells
+from .lp import CellSpec, LpParams, Outcome, solve_cells
 
 #: Cells per chunk: large enough that pickling is a small part, small enough to balance.
 CHUNK = 200
@@ -53,6 +52,8 @@ class Pool:
             except (OSError, subprocess.TimeoutExpired):
                 w.kill()
                 w.wait()
+            if w.stdout is not None:
+                w.stdout.close()
         self.workers = []
 
     def _start(self) -> None:
@@ -60,7 +61,7 @@ class Pool:
             return
         env = dict(os.environ)
         # the children import this very lpmav, wherever it was imported from
-        here = str(Path(__file__).resolve().parent.parent)
+        here = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = os.pathsep.join(p for p in (here, env.get("PYTHONPATH")) if p)
         self.workers = [subprocess.Popen([sys.executable, "-c", _SERVE], stdin=subprocess.PIPE,
                                          stdout=subprocess.PIPE, env=env)
@@ -97,7 +98,7 @@ class Pool:
                         queue.appendleft(c)  # this process will solve it
                     return
                 spent.append(t)
-                finished(c, [_unpack(o) for o in packed])
+                finished(c, packed)
 
         threads = [threading.Thread(target=feed, args=(w,), daemon=True) for w in self.workers]
         for t in threads:
@@ -155,21 +156,6 @@ def serve() -> None:
         except EOFError:
             return
         timing: dict[str, float] = {}
-        packed = [_pack(o) for o in solve_cells(cells, params, ids, timing=timing)]
+        # outcomes pickle as they are, lpmav's errors included (errors.LpmavError.__reduce__)
+        packed = solve_cells(cells, params, ids, timing=timing)
         _send(out, (packed, timing))
-
-
-def _pack(o: Outcome) -> object:
-    """lpmav's errors do not pickle (their arguments are not their message): send their facts."""
-    if isinstance(o, CellInfeasible):
-        return ("infeasible", o.cell, o.reason)
-    if isinstance(o, SolverError):
-        return ("solver", o.cell, o.stage, o.status)
-    return o
-
-
-def _unpack(o: object) -> Outcome:
-    if isinstance(o, tuple):
-        return CellInfeasible(o[1], o[2]) if o[0] == "infeasible" else SolverError(*o[1:])
-    assert isinstance(o, (CellSolution, Infeasible, LpmavError))
-    return o
