@@ -1,7 +1,7 @@
 """Every error lpmav raises on purpose. Each carries the facts as attributes and its CLI exit status."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 if TYPE_CHECKING:
     from typing_extensions import Self
@@ -66,14 +66,19 @@ class SolverError(LpmavError):
         self.cell, self.stage, self.status = cell, stage, status
 
 
+#: The constraint family that fails a cell (lp.md): the barriers, the exit's Lyapunov function,
+#: the goal's equilibrium, or HiGHS itself.
+Family = Literal["safety", "progress", "goal", "numerics"]
+
+
 class CellInfeasible(LpmavError):
-    """One cell's robust LP has no solution; ``reason`` names the constraint family and a remedy."""
+    """One cell's robust LP has no solution: ``family`` fails; ``reason`` says how and a remedy."""
 
     exit_status = 3
 
-    def __init__(self, cell: int, reason: str) -> None:
+    def __init__(self, cell: int, reason: str, *, family: Family) -> None:
         super().__init__(f"cell {cell}: infeasible: {reason}")
-        self.cell, self.reason = cell, reason
+        self.cell, self.reason, self.family = cell, reason, family
 
 
 class NoProgress(CellInfeasible):
@@ -83,7 +88,7 @@ class NoProgress(CellInfeasible):
 
     def __init__(self, cell: int, reason: str) -> None:
         LpmavError.__init__(self, f"cell {cell} {reason}")
-        self.cell, self.reason = cell, reason
+        self.cell, self.reason, self.family = cell, reason, "progress"
 
 
 class PlanInfeasible(LpmavError):

@@ -51,9 +51,10 @@ def test_workers_give_the_outcomes_of_one_process() -> None:
     MissionError("m.yaml", "map.boundary", "polygon is self-intersecting"),
     GainsError("g.json", "cells[0].K1", "expected a 2 x 4 matrix"),
     SolverError(4, "stage 1", "kUnbounded"),
-    CellInfeasible(7, "progress (CLF): depth 40.00 m"),
+    CellInfeasible(7, "progress (CLF): depth 40.00 m", family="progress"),
     NoProgress(8, "on the patrol loop cannot make progress to cell 9: lower c_v"),
-    PlanInfeasible((CellInfeasible(1, "safety (CBF)"),), n_cells=3, notes=("re-planned",)),
+    PlanInfeasible((CellInfeasible(1, "safety (CBF)", family="safety"),), n_cells=3,
+                   notes=("re-planned",)),
     LogError("f.mcap", "not an lpmav log"),
     MapError("office.dxf", "no closed outline"),
 ])

@@ -9,12 +9,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import Family
 from .highs import solve
 from .lp import (PROGRESS_FLOOR, CellSpec, LpParams, Robust, build_lp, centred, exit_function,
                  robust_constraints)
 
 
-def diagnose(cell: CellSpec, params: LpParams) -> str:
+def diagnose(cell: CellSpec, params: LpParams) -> tuple[Family, str]:
     """Which constraint family makes the cell infeasible, and a concrete remedy."""
     z, p0 = exit_function(cell)
     depth = float(np.max((np.asarray(cell.vertices) - p0) @ z))
@@ -22,23 +23,25 @@ def diagnose(cell: CellSpec, params: LpParams) -> str:
     if params.order == 2 and cell.exit_face is None and params.c_v[1] != params.c_b[1]:
         # at the goal h = V = 0 for every velocity in the box, so the two goal faces' barriers
         # give K2' n = -c_b[1] n and the Lyapunov constraint K2' z = -c_v[1] z, z between them
-        return (f"goal (order 2): at the goal the barriers need K2 = -c_b[1] and the Lyapunov "
-                f"function K2 = -c_v[1] along the exit direction; with c_b[1] = "
-                f"{params.c_b[1]:g} set c_v[1] = {params.c_b[1]:g}")
+        return "goal", (f"goal (order 2): at the goal the barriers need K2 = -c_b[1] and the "
+                        f"Lyapunov function K2 = -c_v[1] along the exit direction; with c_b[1] = "
+                        f"{params.c_b[1]:g} set c_v[1] = {params.c_b[1]:g}")
     if _feasible_without_clf(cell, params):
-        return _diagnose_clf(cell, params, depth)
+        return "progress", _diagnose_clf(cell, params, depth)
     if params.clearance > 0:
         best = _largest(cell, params, "clearance")
         if best is not None and best >= 0:
-            return (f"safety (CBF): vehicle.clearance {params.clearance:g} m is more than this "
-                    f"cell allows with {limit} {params.u_max:g}; at most {_floor3(best)} m is "
-                    "feasible (narrow passage: widen it or lower the clearance)")
+            return "safety", (f"safety (CBF): vehicle.clearance {params.clearance:g} m is more "
+                              f"than this cell allows with {limit} {params.u_max:g}; at most "
+                              f"{_floor3(best)} m is feasible (narrow passage: widen it or lower "
+                              "the clearance)")
     if params.order == 2:
-        return (f"safety (CBF) with input limits: braking from max_speed {params.v_max:g} m/s "
-                f"with c_b = {list(params.c_b)} needs more than max_accel {params.u_max:g} m/s^2; "
-                "lower c_b[1] or max_speed, or raise max_accel")
-    return (f"safety (CBF) with input limits: no velocity field within {limit} "
-            f"{params.u_max:g} keeps this cell's barriers; lower c_b or raise {limit}")
+        return "safety", (f"safety (CBF) with input limits: braking from max_speed "
+                          f"{params.v_max:g} m/s with c_b = {list(params.c_b)} needs more than "
+                          f"max_accel {params.u_max:g} m/s^2; lower c_b[1] or max_speed, or raise "
+                          "max_accel")
+    return "safety", (f"safety (CBF) with input limits: no velocity field within {limit} "
+                      f"{params.u_max:g} keeps this cell's barriers; lower c_b or raise {limit}")
 
 
 def _diagnose_clf(cell: CellSpec, params: LpParams, depth: float) -> str:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from .. import __version__
-from ..errors import (CellInfeasible, LpmavError, MissionError, NoProgress, PlanInfeasible,
+from ..errors import (CellInfeasible, Family, LpmavError, MissionError, NoProgress, PlanInfeasible,
                       SolverError)
 from ..gains import (CellGains, CellMargins, Exit, FaceExit, GainTable, GoalExit, GoalObjective,
                     Params, PatrolObjective)
@@ -265,7 +265,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
         # smaller cells help progress (depth * c_v <= u_max), not a clearance too wide for a
         # passage
         if refine and mission.cells is None and all(
-                isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
+                f.family == "progress" for f in failures):
             size = REFINE_FACTOR * max(diameter(dec.cells[f.cell]) for f in failures)
             if mission.max_cell_size is not None:
                 size = min(size, REFINE_FACTOR * mission.max_cell_size)
@@ -391,7 +391,7 @@ def _summary(mission: Mission, params: LpParams, dec: Decomposition, specs: list
     """One remedy for every failing cell at once, where the failures are all about progress:
     the c_v[0] and the max_speed (max_accel) with which every one of them passes lp.md's
     progress floor (two LPs a cell); and why auto cells were not refined further."""
-    if not all(isinstance(f, NoProgress) or f.reason.startswith("progress") for f in failures):
+    if not all(f.family == "progress" for f in failures):
         return ""
     c_v0: list[float] = []
     u_max: list[float] = []
@@ -446,10 +446,11 @@ def _unsolvable(cell: CellSpec, error: SolverError) -> CellInfeasible:
     if width > 0 and length / width > SLIVER_ASPECT:
         return CellInfeasible(error.cell, f"numerically unsolvable (LP {error.stage}: HiGHS "
                               f"returned {error.status}): the cell is a sliver, {shape}; widen "
-                              "that part of the free space, wall it off, or give explicit cells")
+                              "that part of the free space, wall it off, or give explicit cells",
+                              family="numerics")
     return CellInfeasible(error.cell, f"numerically unsolvable (LP {error.stage}: HiGHS returned "
                           f"{error.status}; the cell is {shape}); please report it with the "
-                          "mission")
+                          "mission", family="numerics")
 
 
 def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
@@ -466,8 +467,12 @@ def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
 
 def _diagnosed(cells: list[CellSpec], params: LpParams, outcomes: list[Outcome]) -> list[Outcome]:
     """Each Infeasible outcome as CellInfeasible saying why (a few more LPs, only for those)."""
-    return [CellInfeasible(o.cell, diagnose(centred(c), params)) if isinstance(o, Infeasible) else o
-            for c, o in zip(cells, outcomes)]
+    return [_infeasible(o.cell, *diagnose(centred(c), params)) if isinstance(o, Infeasible)
+            else o for c, o in zip(cells, outcomes)]
+
+
+def _infeasible(cell: int, family: Family, reason: str) -> CellInfeasible:
+    return CellInfeasible(cell, reason, family=family)
 
 
 def solve_cell(cell: CellSpec, params: LpParams, cell_id: int = 0) -> CellSolution:
