@@ -121,16 +121,19 @@ class FinalApproach:
         r = math.hypot(ox, oy)
         # the reference never stays behind a vehicle nearer the goal than it is (a vehicle
         # arriving fast overshoots it), and waits for one more than LAG_M behind it
-        step = max(0.0, r - distance)
+        catch_up = max(0.0, r - distance)
         speed = 0.0 if distance > r + LAG_M or r == 0 else min(self.speed_m_s, RATE_PER_S * r)
-        step = min(r, max(step, speed * dt))
+        step = min(r, max(catch_up, speed * dt))
         if r - step < ARRIVED_M and speed > 0:  # the exponential tail: the reference is there
             step = r
+        # the feed-forward is the reference's own motion (at most speed_m_s), never the jump
+        # that catches it up with a vehicle ahead of it: that would feed the vehicle's speed back
+        v = _direction(ox, oy, speed)
         if r > 0:
             ox, oy = ox - ox / r * step, oy - oy / r * step
         self.offset = (ox, oy)
-        v = _velocity(ox, oy, step, dt)
-        if ox == 0 and oy == 0:  # at the goal: integrate the offset out of the autopilot's hold
+        if ox == 0 and oy == 0:  # at the goal: no feed-forward; trim the autopilot's hold
+            v = (0.0, 0.0)
             tx = self.trim[0] + TRIM_GAIN_PER_S * goal_fix[0] * dt
             ty = self.trim[1] + TRIM_GAIN_PER_S * goal_fix[1] * dt
             size = math.hypot(tx, ty)
@@ -143,13 +146,12 @@ class FinalApproach:
                                 math.hypot(ox, oy))
 
 
-def _velocity(ox: float, oy: float, step: float, dt: float) -> Vec2:
-    """The reference's velocity: toward the goal (along -offset), ``step / dt`` m/s."""
+def _direction(ox: float, oy: float, speed: float) -> Vec2:
+    """``speed`` m/s toward the goal from a reference at offset (ox, oy) from it."""
     r = math.hypot(ox, oy)
-    if step <= 0 or dt <= 0 or r == 0:  # waiting, or arrived: hold still
+    if r == 0 or speed <= 0:
         return (0.0, 0.0)
-    s = step / dt
-    return (-ox / r * s, -oy / r * s)
+    return (-ox / r * speed, -oy / r * speed)
 
 
 def _segment_distance(p: Vec2, a: Vec2, b: Vec2) -> float:

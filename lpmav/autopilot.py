@@ -34,8 +34,6 @@ if TYPE_CHECKING:
 TAKEOFF_ROUNDS = 3
 #: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
-#: Mode requests to a silent autopilot (nothing heard for the link timeout) before giving up.
-SILENT_ATTEMPTS = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,7 +215,7 @@ class Sequences(ABC):
     def _request_mode(self, name: str, attempts: int = 5) -> None:
         """Ask for a mode until the heartbeat shows it; the reason of a failure is only what
         the autopilot said while we asked (an older STATUSTEXT is about something else). Each
-        retry is said; a silent autopilot is given up after SILENT_ATTEMPTS tries."""
+        retry is said, with how long the autopilot has been silent."""
         assert self.tm.flavor is not None
         flavor = self.tm.flavor
         texts_before = self.tm.text_count
@@ -225,10 +223,8 @@ class Sequences(ABC):
         for attempt in range(1, attempts + 1):
             if self.tm.mode == name:
                 break
-            if attempt > 1:
+            if attempt > 1:  # said, never silent (a cut link may come back: keep asking)
                 silent = self.clock() - self.tm.alive_t
-                if silent > self.o.link_timeout_s and attempt > SILENT_ATTEMPTS:
-                    break
                 self.say(f"asking for {name} again ({attempt}/{attempts}): "
                          f"{_result(result)}" + (f", nothing heard for {silent:.0f} s"
                                                  if silent > self.o.link_timeout_s else ""))

@@ -344,7 +344,10 @@ class Flight(Sequences):
             a = min(1.0, self.period_s / TARGET_SMOOTHING_S)
             t = self._target_ned
             self._target_ned = (t[0] + a * (new[0] - t[0]), t[1] + a * (new[1] - t[1]))
-        vn, ve = frames.mission_velocity_to_ned(sp.velocity, self.o.origin)
+        lim = self.table.params.u_max  # the approach caps it already; the loop enforces it
+        vn, ve = frames.mission_velocity_to_ned((min(lim, max(-lim, sp.velocity[0])),
+                                                 min(lim, max(-lim, sp.velocity[1]))),
+                                                self.o.origin)
         return ((self._target_ned[0], self._target_ned[1], -self.altitude_m), (vn, ve, 0.0))
 
     def _send_target(self, p_ned: tuple[float, float, float],

@@ -33,17 +33,20 @@ def building():
     return plan.plan(mission.load(MISSIONS / "building.yaml")).table
 
 
-def _fly_approach(table, start, v0, *, bias, tau_s=1.5, kp=0.95, dt=0.05, seconds=30.0):
+def _fly_approach(table, start, v0, *, bias, tau_s=1.5, kp=0.95, dt=0.05, seconds=30.0,
+                  noise_m=0.0):
     """A PX4-SIH-like vehicle: the autopilot's position loop (P ``kp``) plus the feed-forward
     sets a velocity, which the vehicle follows with a first-order lag ``tau_s``; its position
     estimate drifts by ``bias`` m/s on top. Returns the track and the setpoints."""
+    import random
+    rng = random.Random(3)
     a = FinalApproach(table)
     goal = table.objective.point
     cell = next(iter(a.goal_cells))
     p, v = list(start), list(v0)
     track, sps = [], []
     for k in range(int(seconds / dt)):
-        fix = (goal[0] - p[0], goal[1] - p[1])
+        fix = (goal[0] - p[0] + rng.gauss(0, noise_m), goal[1] - p[1] + rng.gauss(0, noise_m))
         sp = a.step(cell, fix, dt)
         assert sp is not None, f"the approach ended at {p} after {k * dt:.1f} s"
         target = (p[0] + sp.target_rel[0], p[1] + sp.target_rel[1])
@@ -84,6 +87,21 @@ def test_approach_holds_a_drifting_slow_vehicle_on_the_goal(room):
     assert max(math.hypot(x - goal[0], y - goal[1]) for _, x, y in track) < 2 * 1.5
     assert max(math.hypot(*sp.velocity) for sp, _ in sps) <= room.params.u_max + 1e-9
     assert all(math.dist(target, goal) <= 1.5 + 1e-9 for _, target in sps)
+
+
+@pytest.mark.parametrize("tau_s, kp", [(0.2, 1.0), (0.7, 1.0), (1.5, 0.95)],
+                         ids=["mock", "ardupilot", "px4"])
+def test_feed_forward_never_runs_away(room, tau_s, kp):
+    """A vehicle arriving faster than the reference overshoots it; the reference catches up, but
+    the feed-forward stays the reference's own speed (a catch-up in the feed-forward fed the
+    vehicle's speed back: 12 m/s within 0.3 s on the mock, out through a wall)."""
+    goal = room.objective.point
+    track, sps = _fly_approach(room, (goal[0] - 1.0, goal[1] - 1.0), (0.6, 0.6), bias=(0, 0),
+                               tau_s=tau_s, kp=kp, noise_m=0.02)
+    assert max(math.hypot(*sp.velocity) for sp, _ in sps) <= 0.5 + 1e-9
+    assert max(math.hypot(x - goal[0], y - goal[1]) for _, x, y in track) < 1.5
+    late = [math.hypot(x - goal[0], y - goal[1]) for t, x, y in track if t > 20.0]
+    assert max(late) < 0.05
 
 
 def test_without_the_trim_the_drift_would_hold_it_off(room, monkeypatch):

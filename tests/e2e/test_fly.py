@@ -444,21 +444,23 @@ def test_lossy_link_lives_on_every_message(launch: Launcher, tables: dict[str, P
 
 @pytest.mark.e2e
 def test_autopilot_killed_mid_flight(launch: Launcher, tables: dict[str, Path]) -> None:
-    """The autopilot dies in flight: lpmav aborts on the silent link, tries LOITER twice and says
-    why it failed (nothing heard), quoting no STATUSTEXT from before ("Takeoff to 1.5 m"), and
-    the warning is in the log's events."""
+    """The autopilot dies in flight: lpmav aborts on the silent link, asks for LOITER saying so
+    at every try (it was silent for 31 s), then says why it failed (nothing heard), quoting no
+    STATUSTEXT from before ("Takeoff to 1.5 m"); the warning is in the log's events."""
     run = launch(MISSIONS / "building.yaml", tables["building"], log=True)
     run.wait_line(r"^cell: cell \d+ \(from", timeout=40)
     stop(run.mock)
     t_kill = time.monotonic()
-    status = run.fly.wait(timeout=30)
+    status = run.fly.wait(timeout=60)
     lines = run._drain()
     out = "\n".join(lines)
     assert status == 1, out
     assert re.search(r"link lost: nothing from the autopilot for 3\.\d s: abort", out), out
+    asks = [ln for ln in lines if ln.startswith("asking for LOITER again")]
+    assert len(asks) == 9 and all("nothing heard for" in ln for ln in asks), out
     recovery = [ln for ln in lines if "recovery incomplete" in ln]
     assert recovery and "nothing heard from the autopilot" in recovery[0], out
-    assert "Takeoff" not in recovery[0] and time.monotonic() - t_kill < 15
+    assert "Takeoff" not in recovery[0] and time.monotonic() - t_kill < 45
     assert run.log is not None
     events = [e for e in replay.read(run.log).events if e.kind == "recovery"]
     assert events and events[0].level == "warning" and "LOITER" in events[0].text
