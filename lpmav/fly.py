@@ -251,6 +251,7 @@ class Flight(Sequences):
         locked = False  # the ticks' phase follows the fixes' (see _phase_step)
         stalled_at: float | None = None  # when the watchdog stopped the vehicle (on_stall hold)
         stall_text = ""
+        stall_hold: tuple[float, float, float] | None = None  # local NED, while stalled
         while True:
             self._pump_to(next_t, stream=False)
             if last_tick - self._fix_rx < period and self._fix_rx <= last_tick:
@@ -280,6 +281,11 @@ class Flight(Sequences):
                 target = self._approach(cmd, fixes)
                 sent = self._send_target(*target) if target is not None else \
                     self._send_command(cmd)
+            elif stalled_at is not None and stall_hold is not None:
+                # a position target where the stall was declared: a velocity of zero lets
+                # PX4 SIH drift metres with its estimator (3.5 m, to a pillar, in 10 s)
+                target = (stall_hold, (0.0, 0.0, 0.0))
+                sent = self._send_target(*target)
             else:
                 sent = self._send_hover()
             if not blind:  # the log's control steps are Controller.step calls (replay --check)
@@ -289,6 +295,9 @@ class Flight(Sequences):
             if stall is not None:
                 stall_text = stall.text
                 stalled_at = self._stalled(stall_text, now)
+                p = self.tm.position_ned
+                stall_hold = None if p is None or stalled_at is None else (
+                    p[0], p[1], -self.altitude_m)
             if stalled_at is not None and now - stalled_at > self.o.stall_patience_s:
                 raise Aborted(f"{stall_text}: held {self.o.stall_patience_s:g} s, abort")
             if (window := self.loop.tick(now, now - due, self.clock() - now)) is not None \

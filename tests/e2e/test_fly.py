@@ -466,6 +466,47 @@ def test_autopilot_killed_mid_flight(launch: Launcher, tables: dict[str, Path]) 
     assert events and events[0].level == "warning" and "LOITER" in events[0].text
 
 
+STUCK_ROOM = """lpmav: 1
+name: stuck
+frame: enu
+map:
+  boundary: [[0, 0], [16, 0], [16, 12], [0, 12]]
+  obstacles:
+    - [[7, 5], [8, 5], [8, 7], [7, 7]]
+  cells: auto
+objective:
+  goal: [11, 6]
+vehicle: {order: 1, max_speed: 1.0, altitude: 1.5, clearance: 0.3}
+controller: {c_b: 0.2, c_v: 0.1}
+"""
+
+
+@pytest.mark.e2e
+def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
+                                                               tmp_path: Path) -> None:
+    """A table whose south cell has S_l = 0 (the planner warns: no guaranteed progress): the
+    vehicle settles inside it; past max(2 x the cell's expected exit, 15 s) the watchdog says
+    so, holds position for --stall-patience, then aborts to LOITER (exit 1), a stall event in
+    the log."""
+    mission_path = tmp_path / "stuck.yaml"
+    mission_path.write_text(STUCK_ROOM, encoding="utf-8")
+    gains_path, world = tmp_path / "stuck.gains.json", tmp_path / "stuck.world.yaml"
+    assert cli.main(["plan", str(mission_path), "-o", str(gains_path),
+                     "--export-cells", str(world)]) == 0
+    run = launch(world, gains_path, at=(3.0, 1.0), log=True, fly=("--stall-patience", "3"))
+    flight = run.finish(timeout=90)
+    assert flight.status == 1, flight.out
+    stall = re.search(r"^stall: no progress in cell 0 for (\d+) s; expected exit \(no certified "
+                      r"time\) (\d+) s: holding; abort in 3 s$", flight.out, re.M)
+    assert stall and int(stall.group(1)) >= max(2 * int(stall.group(2)), 15), flight.out
+    assert flight.lines[-1].startswith("aborted: no progress in cell 0"), flight.out
+    assert flight.truth.mode[-1] == "LOITER"
+    assert flight.log is not None
+    events = [e for e in replay.read(flight.log).events if e.kind == "stall"]
+    assert len(events) == 1 and events[0].level == "warning"
+    min_clearance(flight.truth, flight.world)
+
+
 @pytest.mark.e2e
 def test_latency(launch: Launcher, tables: dict[str, Path]) -> None:
     """100 ms of latency each way (wall clock, so 0.4 s of vehicle time at --speedup 4): the
