@@ -34,8 +34,9 @@ MERGE_TURN = 0.17  # sin(9.8 degrees)
 #: a face nearly in line with its exit). A spur is shortened until its quads turn this much.
 QUAD_TURN = 0.17
 #: Rounds of the layer's clash repair, and the factor a clashing spur shrinks by each round.
-CLASH_ROUNDS = 40
+CLASH_ROUNDS = 80
 CLASH_SHRINK = 0.8
+CLASH_PATIENCE = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +55,9 @@ class Decomposition:
     neighbors: tuple[tuple[int | None, ...], ...]
     corners: tuple[tuple[tuple[int, Point], ...], ...]
     numbered: tuple[Polygon, ...]
+    #: pairs of neighbouring cells (both orders) that must not exit into each other: a door
+    #: throat and the cells beside its narrowed ends (see ``door_throats``)
+    no_exit: frozenset[tuple[int, int]] = frozenset()
 
 
 def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = ()) -> Decomposition:
@@ -63,13 +67,22 @@ def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = ()) -> Decompos
     quads and triangles are left as they are instead of merged (see ``auto_cells``).
     """
     tol = tolerances(mission.boundary).length
+    sides: set[frozenset[Point]] = set()
     if mission.cells is not None:
         cells = [tuple(c) for c in mission.cells]
     else:
-        cells = auto_cells(mission, unmerged)
+        cells, sides = _auto_cells(mission, unmerged)
     if isinstance(mission.objective, Goal):
         cells = split_goal(cells, mission.objective.point, tol)
-    return build(cells)
+    dec = build(cells)
+    if not sides:
+        return dec
+    no_exit = set()
+    for i, cell in enumerate(dec.cells):
+        for f, n in enumerate(dec.neighbors[i]):
+            if n is not None and frozenset((cell[f], cell[(f + 1) % len(cell)])) in sides:
+                no_exit |= {(i, n), (n, i)}
+    return replace(dec, no_exit=frozenset(no_exit))
 
 
 def build(cells: Sequence[Polygon]) -> Decomposition:
@@ -102,7 +115,7 @@ def routable(dec: Decomposition) -> Decomposition:
     continuation along its jambs, a wall run cut between two cells) are hidden from both cells'
     neighbour lists; the cells keep their other faces, and the LP still sees the true neighbours.
     """
-    hidden: set[tuple[int, int]] = set()
+    hidden: set[tuple[int, int]] = set(dec.no_exit)
     for i, (cell, nbrs) in enumerate(zip(dec.cells, dec.neighbors)):
         n = len(cell)
         for f, other in enumerate(nbrs):
@@ -122,6 +135,12 @@ def routable(dec: Decomposition) -> Decomposition:
 # --- auto decomposition ---------------------------------------------------------------------
 
 def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polygon]:
+    """Convex cells tiling the free space of a mission with ``cells: auto`` (``_auto_cells``)."""
+    return _auto_cells(mission, unmerged)[0]
+
+
+def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
+                ) -> tuple[list[Polygon], set[frozenset[Point]]]:
     """Convex cells tiling the free space of a mission with ``cells: auto``.
 
     A boundary layer of quadrilaterals along every wall, the rest of the free space triangulated
@@ -129,6 +148,8 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
     then merged greedily into convex cells (Hertel-Mehlhorn, longest shared edge first) within
     ``max_cell_size``. Pieces whose centroid lies in one of the ``unmerged`` polygons are not
     merged: the planner re-splits a cell that fails its LP this way (smaller cells, other exits).
+    Door throats (``door_throats``) are cells of their own, never merged; the second value is
+    their narrowed sides (as endpoint pairs), which no exit may cross.
     """
     free = free_space(mission)
     tol = tolerances(mission.boundary).length
@@ -143,13 +164,14 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
     except _NoThroats:
         throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
     cells = [pool.cycle(t) for t in throats]
+    sides = {frozenset((t[k], t[(k + 1) % 8])) for t in throats for k in (0, 2, 4, 6)}
     for quads, triangles in meshes:
         cells += [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
-    frozen = _inside_any(cells, pool, unmerged)
+    frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats)))
     cells = _merge(cells, pool, limit, keep, frozen)
     return [tuple(pool.points[k] for k in cell)
-            for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
+            for cell in _ordered(_drop_redundant(cells, pool, keep), pool)], sides
 
 
 #: A door jamb: a wall edge at most this long (m) ...
@@ -157,6 +179,8 @@ JAMB_MAX = 0.6
 #: ... facing another one (normals within this angle of opposite) across at most this width (m).
 THROAT_ANGLE = math.radians(25.0)
 THROAT_MAX = 2.5
+#: Least width (m) of a throat's ends: its doorway less twice the clearance.
+THROAT_END = 0.05
 #: |sin| of the turn at each end of a jamb: the wall turns back by at least 45 degrees there.
 JAMB_TURN = math.sin(math.radians(45.0))
 
@@ -233,7 +257,9 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
                 continue
             if goal is not None and poly.distance(shapely.Point(goal)) <= 1e3 * tol:
                 continue
-            ext = _continued(quad, LAYER_FLOOR * clearance)
+            if across < 2 * clearance + THROAT_END:
+                continue  # narrower than its barriers allow: a narrow place, not a throat
+            ext = _continued(quad, LAYER_FLOOR * clearance, clearance)
             ext_poly = ShPolygon(ext)
             if not ext_poly.is_valid or not free.covers(ext_poly.buffer(-100 * tol)) or (
                     free.boundary.intersection(ext_poly).length
@@ -266,16 +292,23 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
     return throats, pieces, fixed
 
 
-def _continued(quad: list[Point], length: float) -> list[Point]:
+def _continued(quad: list[Point], length: float, inset: float) -> list[Point]:
     """A throat [p, q, r, t] (jambs p->q and r->t) continued by ``length`` beyond both ends of
-    both jambs: [p', p, q, q', r', r, t, t'], counter-clockwise."""
+    both jambs and narrowed by ``inset`` on each side there: [p', p, q, q', r', r, t, t'],
+    counter-clockwise. Narrowed by the clearance, its ends hold only points clear of the jambs'
+    lines: a vehicle entering through an end is clear of its barriers' bands (lp.md's promise
+    that it then stays clear holds), where one entering beside a jamb's line would be inside
+    them while still clear of the wall itself, and could cut the corner."""
     p, q, r, t = quad
 
-    def beyond(a: Point, b: Point) -> Point:  # from b, away from a
+    def beyond(a: Point, b: Point, inward: Point) -> Point:  # from b, away from a, and in
         d = _unit(b[0] - a[0], b[1] - a[1])
-        return (b[0] + length * d[0], b[1] + length * d[1])
+        return (b[0] + length * d[0] + inset * inward[0],
+                b[1] + length * d[1] + inset * inward[1])
 
-    return [beyond(q, p), p, q, beyond(p, q), beyond(t, r), r, t, beyond(r, t)]
+    n_a, n_b = _left_normal(p, q), _left_normal(r, t)
+    return [beyond(q, p, n_a), p, q, beyond(p, q, n_a), beyond(t, r, n_b), r, t,
+            beyond(r, t, n_b)]
 
 
 _TRIANGULATION_FAILED = ("could not triangulate the free space (walls too close to each other "
@@ -472,11 +505,16 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         floors.append(f_ring)
     # a quad that turns too little is made shallower down to its floor and to half its depth
     soft_floor = [[max(f, 0.5 * d) for f, d in zip(fs, ds)] for fs, ds in zip(floors, depth)]
+    stuck: dict[tuple[int, int], int] = {}  # rounds a spur has clashed at its floor
+    # a wall cut (a piece's end) lies a hair off its wall: a spur from it is inside if it is
+    # inside the free space grown by a hair (else it would shrink to nothing)
+    x0, y0, x1, y1 = free.bounds
+    inside = free.buffer(1e-9 * max(x1 - x0, y1 - y0, 1.0), join_style="mitre")
     for _ in range(CLASH_ROUNDS):
         offsets = [[fixed[v] if v in fixed else (v[0] + l * f * m[0], v[1] + l * f * m[1])
                     for v, (m, f), l in zip(r, d, ls)]
                    for r, d, ls in zip(rings, dirs, depth)]
-        hard, soft = _layer_clashes(rings, offsets, free, fixed)
+        hard, soft = _layer_clashes(rings, offsets, inside, fixed)
         bad = {(i, k) for i, k in hard if rings[i][k] not in fixed}
         soft = {(i, k) for i, k in soft if rings[i][k] not in fixed
                 and depth[i][k] > soft_floor[i][k] * (1 + 1e-9)}
@@ -484,11 +522,17 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
             return offsets
         for ring_i, k in soft - bad:
             depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, soft_floor[ring_i][k])
+        # shrink gently, down to the floor first; a spur that keeps clashing at its floor for
+        # CLASH_PATIENCE rounds (the other spur of the clash had room to give) lowers it: a quad
+        # thinner than the clearance leaves its neighbours in the band
         for ring_i, k in bad:
-            # shrink gently, down to the floor first; a clash that persists there lowers it
             if depth[ring_i][k] <= floors[ring_i][k] * (1 + 1e-9):
-                floors[ring_i][k] *= CLASH_SHRINK
+                stuck[ring_i, k] = stuck.get((ring_i, k), 0) + 1
+                if stuck[ring_i, k] >= CLASH_PATIENCE:
+                    floors[ring_i][k] *= CLASH_SHRINK
             depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, floors[ring_i][k])
+        for key in set(stuck) - bad:
+            del stuck[key]
     return offsets
 
 
@@ -595,7 +639,7 @@ class _RayCaster:
         best = far
         for x, y in shapely.get_coordinates(ray.intersection(self.boundary)):
             d = math.hypot(x - q[0], y - q[1])
-            if d > 1e-9 * far:
+            if d > 1e-6 * far:  # not the wall the ray starts on (a cut point is a hair off it)
                 best = min(best, d)
         return best
 

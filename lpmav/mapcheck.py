@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+import shapely.ops
 from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
 
 from .errors import MissionError
@@ -209,3 +210,97 @@ def _near(geometry: shapely.Geometry) -> str:
     c = geometry.representative_point()
     return f"[{c.x:.3f}, {c.y:.3f}]"
 
+
+
+# --- narrow places (issue 14) -------------------------------------------------------------------
+
+#: What the planner's promise adds to twice the clearance (README, "What the planner promises"):
+#: where every passage is at least 2 * clearance + PASSAGE_MARGIN wide and the free space shrunk
+#: by the clearance is connected, auto cells plan.
+PASSAGE_MARGIN = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class NarrowPlace:
+    """A place of the free space narrower than the promise needs: ``width`` (m) across, at
+    ``at``; ``kind`` "passage" (the free space shrunk by the clearance is cut or pinched there)
+    or "gap" (a place cells fail in, too narrow for the clearance: a crack, a slot beside a
+    cabinet)."""
+
+    width: float
+    at: Point
+    kind: str
+
+    def text(self, clearance: float, margin: float = PASSAGE_MARGIN) -> str:
+        x, y = self.at
+        if self.kind == "passage":
+            return (f"passage {self.width:.2f} m wide at ({x:.2f}, {y:.2f}) is narrower than "
+                    f"2 x clearance + {margin:g} m = {2 * clearance + margin:.2f} m")
+        return (f"gap {self.width:.2f} m wide at ({x:.2f}, {y:.2f}) is narrower than "
+                f"2 x clearance + {margin:g} m = {2 * clearance + margin:.2f} m: no cell there "
+                "can hold the clearance from both its sides; widen it or make it part of the "
+                "wall (map.boundary or map.obstacles)")
+
+
+def narrow_places(free: ShPolygon, clearance: float, *, margin: float = PASSAGE_MARGIN,
+                  cells: Sequence[Polygon] = ()) -> list[NarrowPlace]:
+    """Where the free space breaks the promise: passages narrower than ``2 clearance + margin``
+    (the free space shrunk by the clearance is cut there, or pinched to less than ``margin``),
+    and, among ``cells`` (usually those that failed), the ones lying in a place that narrow.
+
+    Widths are measured at the narrow place as twice its distance to the nearest wall (exact
+    across a passage between parallel walls). Sorted narrowest first.
+    """
+    if clearance <= 0:
+        return []
+    walls = free.boundary
+    out: list[NarrowPlace] = []
+    shrunk = free.buffer(-clearance)
+    parts = _parts(shrunk)
+    if len(parts) > 1:  # cut: the narrowest link between each part and the largest one
+        parts.sort(key=lambda g: -g.area)
+        main = parts[0]
+        for part in parts[1:]:
+            a, b = shapely.ops.nearest_points(part, main)
+            mid = ShPoint((a.x + b.x) / 2, (a.y + b.y) / 2)
+            out.append(NarrowPlace(2 * walls.distance(mid), (mid.x, mid.y), "passage"))
+    for part in parts:  # pinched: where the shrunk free space is thinner than the margin
+        thick = part.buffer(-margin / 2)
+        pieces = _parts(thick)
+        if len(pieces) < 2:
+            continue
+        necks = part.difference(thick.buffer(margin / 2 * (1 + 1e-6)))
+        for neck in _parts(necks):
+            near = sum(1 for p in pieces if p.distance(neck) <= margin * 0.51)
+            if near >= 2:
+                c = neck.representative_point()
+                out.append(NarrowPlace(2 * walls.distance(c), (c.x, c.y), "passage"))
+    for cell in cells:
+        best = _widest_point(free, walls, cell)
+        if best is not None and best[0] < 2 * clearance + margin and not any(
+                math.dist(best[1], p.at) < 2 * clearance for p in out):
+            out.append(NarrowPlace(best[0], best[1], "gap"))
+    return sorted(out, key=lambda p: p.width)
+
+
+def _parts(geometry: shapely.Geometry) -> list[ShPolygon]:
+    if geometry.is_empty:
+        return []
+    return [g for g in getattr(geometry, "geoms", [geometry]) if g.area > 0]
+
+
+def _widest_point(free: ShPolygon, walls: shapely.Geometry,
+                  cell: Polygon) -> tuple[float, Point] | None:
+    """Twice the largest distance to a wall over sample points of a cell, and that point."""
+    cx, cy = sum(p[0] for p in cell) / len(cell), sum(p[1] for p in cell) / len(cell)
+    samples = [(cx, cy)] + [((cx + x) / 2, (cy + y) / 2) for x, y in cell]
+    samples += [((x0 + x1 + 2 * cx) / 4, (y0 + y1 + 2 * cy) / 4)
+                for (x0, y0), (x1, y1) in zip(cell, list(cell[1:]) + [cell[0]])]
+    best: tuple[float, Point] | None = None
+    for p in samples:
+        pt = ShPoint(p)
+        if free.covers(pt):
+            d = 2 * walls.distance(pt)
+            if best is None or d > best[0]:
+                best = (d, p)
+    return best

@@ -16,6 +16,7 @@ from .geometry import Decomposition, decompose, diameter, min_width, routable
 from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, LpParams, Outcome,
                  solve_cells)
 from .parallel import Pool
+from .mapcheck import free_space, narrow_places
 from .mission import Goal, Mission, Polygon
 from .route import Routing, face_between, route
 
@@ -135,12 +136,17 @@ def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
     for round_ in range(RESPLIT_ROUNDS + 1):
         failed: list[Polygon] = []
         try:
-            result = _refined(mission, progress, pool, stage, unmerged,
-                              failed if round_ < RESPLIT_ROUNDS and mission.cells is None
-                              else None, started)
+            result = _refined(mission, progress, pool, stage, unmerged, failed, started)
         except PlanInfeasible as e:
-            if not failed:
+            if round_ == RESPLIT_ROUNDS or mission.cells is not None or not failed:
                 e.notes = tuple(notes) + e.notes
+                narrow = narrow_places(free_space(mission), mission.vehicle.clearance,
+                                       cells=failed)
+                if narrow:  # where the promise does not hold, say where, in metres
+                    text = "; ".join(p.text(mission.vehicle.clearance) for p in narrow[:6])
+                    more = f" (and {len(narrow) - 6} more)" if len(narrow) > 6 else ""
+                    e.summary = f"narrow places: {text}{more}" + (
+                        "\n" + e.summary if e.summary else "")
                 raise
             notes.append(f"re-split {len(failed)} auto cell(s) that failed their LP "
                          "(their pieces left unmerged) and re-planned")
