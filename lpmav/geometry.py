@@ -161,7 +161,9 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
     try:
         meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed) for piece in pieces]
-    except _NoThroats:
+    except (_NoThroats, MissionError):
+        if not throats:
+            raise
         throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
     cells = [pool.cycle(t) for t in throats]
     sides = {frozenset((t[k], t[(k + 1) % 8])) for t in throats for k in (0, 2, 4, 6)}

@@ -84,3 +84,52 @@ def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal() -> N
     runs = simulate_many(result.table, world, starts)
     assert all(r.success for r in runs), {r.outcome for r in runs}
     assert min(r.min_clearance_m for r in runs) >= mission.vehicle.clearance - 1e-6
+
+
+def _plan_and_fly(seed: int) -> None:
+    """A 16 m x 12 m generated floor (no thin gaps): plan with clearance 0.3, max_speed 1 and the
+    controller's defaults; every non-goal cell makes certified progress; the closed loop reaches
+    the goal from a start in every cell, and no run that starts clear enters the band (the sim's
+    judge fails such a run)."""
+    data = gen_ragged.ragged_floor(seed, width=16.0, height=12.0, gaps=False)
+    assert 100 <= gen_ragged.vertex_count(data) <= 500
+    mission = parse(data, source="floor.yaml")
+    result = plan(mission)
+    for c in result.table.cells:
+        if c.exit.__class__.__name__ == "FaceExit":
+            assert c.S_l <= -0.01 * 1.0
+    world = nominal_world(result.table)
+    runs = simulate_many(result.table, world, default_starts(world, 0.3, count=1, seed=seed))
+    assert all(r.success for r in runs), {(tuple(r.start), r.outcome) for r in runs
+                                         if not r.success}
+
+
+def test_generated_floor_plans_and_every_start_reaches_the_goal() -> None:
+    _plan_and_fly(4)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 not done: on this floor the run from "
+                   "(11.06, 5.38), one of 245 starts, enters the clearance band")
+def test_generated_floor_seed_1_plans_and_every_start_reaches_the_goal() -> None:
+    _plan_and_fly(1)
+
+
+def test_thin_gaps_are_named_in_metres() -> None:
+    """A floor with a crack 0.1 m wide and a cabinet 0.15 m off a wall (thin gaps below the
+    clearance) fails with exit status 3, and the error says where, in metres: not only cell
+    ids."""
+    import re
+
+    from lpmav.errors import PlanInfeasible
+    data = gen_ragged.ragged_floor(2, gaps=True)
+    with pytest.raises(PlanInfeasible) as failed:
+        plan(parse(data, source="floor.yaml"))
+    assert failed.value.exit_status == 3
+    text = failed.value.summary
+    places = re.findall(r"gap (\d+\.\d+) m wide at \((\d+\.\d+), (\d+\.\d+)\)", text)
+    assert places, text
+    for width, x, y in places:
+        assert float(width) < 0.3  # the crack and the cabinet's slot, not a door
+        near_crack = float(y) > 17.5
+        near_cabinet = float(x) < 0.7
+        assert near_crack or near_cabinet, (x, y)
