@@ -285,10 +285,14 @@ def narrow_places(free: ShPolygon, clearance: float, *, margin: float = PASSAGE_
                 c = neck.representative_point()
                 out.append(NarrowPlace(2 * walls.distance(c), (c.x, c.y), "passage"))
     for cell in cells:
-        best = _widest_point(free, walls, cell)
-        if best is not None and best[0] < 2 * clearance + margin and not any(
-                math.dist(best[1], p.at) < 2 * clearance for p in out):
-            out.append(NarrowPlace(best[0], best[1], "gap"))
+        # narrow where no point within clearance + margin of the cell is half the promised
+        # width from the walls; its width is the one at the cell itself
+        around = _widest_point(free, walls, cell, clearance + margin)
+        at = _widest_point(free, walls, cell, 0.0)
+        if around is None or at is None or around[0] >= 2 * clearance + margin:
+            continue
+        if not any(math.dist(at[1], p.at) < 2 * clearance for p in out):
+            out.append(NarrowPlace(at[0], at[1], "gap"))
     return sorted(out, key=lambda p: p.width)
 
 
@@ -298,18 +302,20 @@ def _parts(geometry: shapely.Geometry) -> list[ShPolygon]:
     return [g for g in getattr(geometry, "geoms", [geometry]) if g.area > 0]
 
 
-def _widest_point(free: ShPolygon, walls: shapely.Geometry,
-                  cell: Polygon) -> tuple[float, Point] | None:
-    """Twice the largest distance to a wall over sample points of a cell, and that point."""
-    cx, cy = sum(p[0] for p in cell) / len(cell), sum(p[1] for p in cell) / len(cell)
-    samples = [(cx, cy)] + [((cx + x) / 2, (cy + y) / 2) for x, y in cell]
-    samples += [((x0 + x1 + 2 * cx) / 4, (y0 + y1 + 2 * cy) / 4)
-                for (x0, y0), (x1, y1) in zip(cell, list(cell[1:]) + [cell[0]])]
-    best: tuple[float, Point] | None = None
-    for p in samples:
-        pt = ShPoint(p)
-        if free.covers(pt):
-            d = 2 * walls.distance(pt)
-            if best is None or d > best[0]:
-                best = (d, p)
-    return best
+def _widest_point(free: ShPolygon, walls: shapely.Geometry, cell: Polygon,
+                  reach: float) -> tuple[float, Point] | None:
+    """The free width around a cell: twice the largest distance to a wall over the free space
+    within ``reach`` of the cell (a grid of points), and where. A cell beside a wide place
+    reaches into it; one in a crack or a slot does not."""
+    region = free.intersection(ShPolygon(cell).buffer(reach) if reach > 0 else ShPolygon(cell))
+    if region.is_empty:
+        return None
+    x0, y0, x1, y1 = region.bounds
+    h = max(reach, math.sqrt(region.area)) / 6
+    xs, ys = np.meshgrid(np.arange(x0, x1 + h, h), np.arange(y0, y1 + h, h))
+    pts = shapely.points(xs.ravel(), ys.ravel())
+    pts = pts[shapely.covers(region, pts)]
+    pts = np.concatenate([pts, [region.representative_point()]])
+    d = shapely.distance(walls, pts)
+    k = int(np.argmax(d))
+    return 2 * float(d[k]), (float(shapely.get_x(pts[k])), float(shapely.get_y(pts[k])))

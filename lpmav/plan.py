@@ -198,13 +198,30 @@ def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Sta
              unmerged: list[Polygon], failed: list[Polygon] | None,
              started: float) -> PlanResult:
     notes: list[str] = []
+    previous: Mission | None = None
     for round_ in range(REFINE_ROUNDS + 1):
         pass_started = time.perf_counter()
         try:
             result = _plan_once(mission, progress, pool, stage,
                                 refine=round_ < REFINE_ROUNDS, unmerged=unmerged,
                                 failed=failed)
+        except MissionError as e:
+            if previous is None or mission.cells is not None:
+                raise
+            # the smaller cells could not be made (the layer's edges would not triangulate):
+            # the failures of the last size that could are the answer
+            notes.append(f"cells <= {mission.max_cell_size:.2g} m could not be made ({e.problem}); "
+                         "the failures below are those of the previous size")
+            mission, previous = previous, None
+            try:
+                result = _plan_once(mission, progress, pool, stage, refine=False,
+                                    unmerged=unmerged, failed=failed)
+            except PlanInfeasible as failure:
+                failure.notes = tuple(notes) + failure.notes
+                raise
+            return replace(result, notes=tuple(notes) + result.notes)
         except _Refine as r:
+            previous = mission
             ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
             at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
                   else "the map's own cell sizes")
