@@ -108,8 +108,11 @@ def test_generated_floor_plans_and_every_start_reaches_the_goal() -> None:
     _plan_and_fly(4)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 not done: on this floor the run from "
-                   "(11.06, 5.38), one of 245 starts, enters the clearance band")
+@pytest.mark.xfail(strict=True, reason="issue 14 not done: the run from (11.06, 5.38), one of 245 "
+                   "starts, enters the clearance band: it starts 0.34 m from a pillar's corner "
+                   "but 0.27 m from the line of its cell's wall face (a 5 cm piece of the "
+                   "pillar's ragged side ending at that corner), where lp.md's barrier gives "
+                   "no promise")
 def test_generated_floor_seed_1_plans_and_every_start_reaches_the_goal() -> None:
     _plan_and_fly(1)
 
