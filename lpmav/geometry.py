@@ -320,6 +320,20 @@ _TRIANGULATION_FAILED = ("could not triangulate the free space (walls too close 
 def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
                  clearance: float = 0.0, fixed: dict[Point, Point] | None = None,
                  ) -> tuple[list[list[Point]], list[list[Point]]]:
+    """``_layered_mesh``; where its segment recovery gives up, again with the layer as thin as
+    its clashes need (no LAYER_FLOOR: layers that nearly meet across a narrow place leave
+    Delaunay no room for their inner edges)."""
+    try:
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, floor=True)
+    except MissionError:
+        if fixed:
+            raise  # decompose again without throats first
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, floor=False)
+
+
+def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
+                  clearance: float, fixed: dict[Point, Point] | None, *,
+                  floor: bool) -> tuple[list[list[Point]], list[list[Point]]]:
     """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
     Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
@@ -339,7 +353,7 @@ def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: 
 
     step = limit / 2 if limit is not None else math.inf
     rings = _wall_rings(free, step, goal, tol)
-    offsets = _layer(free, rings, limit, goal, clearance, fixed)
+    offsets = _layer(free, rings, limit, goal, clearance, fixed, floor=floor)
     quads: dict[tuple[Point, Point], list[Point]] = {}  # inner (offset) edge -> its quad
     links: dict[Point, Point] = {}  # inner edges without a quad: a throat's ends
     for ring, offset in zip(rings, offsets):
@@ -462,12 +476,13 @@ def _wall_rings(free: ShPolygon, step: float, goal: Point | None,
 
 def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
            goal: Point | None, clearance: float,
-           fixed: dict[Point, Point] | None = None) -> list[list[Point]]:
+           fixed: dict[Point, Point] | None = None, *, floor: bool = True) -> list[list[Point]]:
     """Offset point of every wall vertex: along its bisector, at a depth that keeps the layer
     quads convex, clear of each other, of the goal and of the walls opposite; where there is
     room, at least three clearances deep (a thinner quad would lie in the clearance band).
     A vertex in ``fixed`` has that offset point, whatever its neighbours do."""
     fixed = fixed or {}
+    floor_on = floor
     cap = max(limit / 3, 3 * clearance) if limit is not None else math.inf
     goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
     if goal is not None and any(goal in ring for ring in rings):
@@ -484,7 +499,7 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
             d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
             length = min(cap, reach / 2.5) * (1 + 0.02 * _jitter(v))
             # a layer quad shallower than the clearance can leave only through its inner face
-            floor = min(LAYER_FLOOR * clearance, reach / 2.2, length * 4)
+            floor = min(LAYER_FLOOR * clearance, reach / 2.2, length * 4) if floor_on else 0.0
             if goal is not None and math.dist(v, goal) < 3 * length + goal_room:
                 length = min(length, 0.5 * goal_room)
                 floor = min(floor, length)
