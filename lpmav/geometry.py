@@ -245,7 +245,7 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
             # the jambs face each other squarely: each one's span along the other mostly shared
             d = _unit(q[0] - p[0], q[1] - p[1])
             a0, a1 = 0.0, math.dist(p, q)
-            b0, b1 = sorted(((x[0] - p[0]) * d[0] + (x[1] - p[1]) * d[1] for x in (r, t)))
+            b0, b1 = sorted((x[0] - p[0]) * d[0] + (x[1] - p[1]) * d[1] for x in (r, t))
             overlap = min(a1, b1) - max(a0, b0)
             if overlap < 0.8 * max(a1 - a0, b1 - b0):
                 continue
@@ -324,16 +324,16 @@ def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: 
     its clashes need (no LAYER_FLOOR: layers that nearly meet across a narrow place leave
     Delaunay no room for their inner edges)."""
     try:
-        return _layered_mesh(free, limit, goal, tol, clearance, fixed, floor=True)
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, deep=True)
     except MissionError:
         if fixed:
             raise  # decompose again without throats first
-        return _layered_mesh(free, limit, goal, tol, clearance, fixed, floor=False)
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, deep=False)
 
 
 def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
                   clearance: float, fixed: dict[Point, Point] | None, *,
-                  floor: bool) -> tuple[list[list[Point]], list[list[Point]]]:
+                  deep: bool) -> tuple[list[list[Point]], list[list[Point]]]:
     """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
     Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
@@ -353,7 +353,7 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
 
     step = limit / 2 if limit is not None else math.inf
     rings = _wall_rings(free, step, goal, tol)
-    offsets = _layer(free, rings, limit, goal, clearance, fixed, floor=floor)
+    offsets = _layer(free, rings, limit, goal, clearance, fixed, deep=deep)
     quads: dict[tuple[Point, Point], list[Point]] = {}  # inner (offset) edge -> its quad
     links: dict[Point, Point] = {}  # inner edges without a quad: a throat's ends
     for ring, offset in zip(rings, offsets):
@@ -476,13 +476,13 @@ def _wall_rings(free: ShPolygon, step: float, goal: Point | None,
 
 def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
            goal: Point | None, clearance: float,
-           fixed: dict[Point, Point] | None = None, *, floor: bool = True) -> list[list[Point]]:
+           fixed: dict[Point, Point] | None = None, *, deep: bool = True) -> list[list[Point]]:
     """Offset point of every wall vertex: along its bisector, at a depth that keeps the layer
     quads convex, clear of each other, of the goal and of the walls opposite; where there is
-    room, at least three clearances deep (a thinner quad would lie in the clearance band).
-    A vertex in ``fixed`` has that offset point, whatever its neighbours do."""
+    room, at least three clearances deep (a thinner quad would lie in the clearance band), and
+    (``deep``) never thinner than LAYER_FLOOR clearances where the free width allows. A vertex
+    in ``fixed`` has that offset point, whatever its neighbours do."""
     fixed = fixed or {}
-    floor_on = floor
     cap = max(limit / 3, 3 * clearance) if limit is not None else math.inf
     goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
     if goal is not None and any(goal in ring for ring in rings):
@@ -499,7 +499,7 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
             d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
             length = min(cap, reach / 2.5) * (1 + 0.02 * _jitter(v))
             # a layer quad shallower than the clearance can leave only through its inner face
-            floor = min(LAYER_FLOOR * clearance, reach / 2.2, length * 4) if floor_on else 0.0
+            floor = min(LAYER_FLOOR * clearance, reach / 2.2, length * 4) if deep else 0.0
             if goal is not None and math.dist(v, goal) < 3 * length + goal_room:
                 length = min(length, 0.5 * goal_room)
                 floor = min(floor, length)

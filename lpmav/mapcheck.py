@@ -12,7 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 import shapely.ops
-from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
+from shapely.geometry import LinearRing
+from shapely.geometry import Point as ShPoint
+from shapely.geometry import Polygon as ShPolygon
 
 from .errors import MissionError
 from .mission import Goal, Mission, Patrol, PatrolCells, Point, Polygon, signed_area

@@ -11,10 +11,10 @@ Floors come from tools/gen_ragged.py (no thin gaps, so that every one plans): th
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import statistics
 import time
 from pathlib import Path
-import importlib.util
 
 from lpmav.errors import MissionError, PlanInfeasible
 from lpmav.mission import parse

@@ -14,6 +14,7 @@ become many short, nearly collinear edges. The same seed gives the same floor.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import random
 from pathlib import Path
@@ -42,7 +43,7 @@ def floor_polygon(rng: random.Random, width: float, height: float, gaps: bool = 
         walls.append(box(0, wall_y, width, wall_y + WALL_M))
         for x in xs[1:-1]:  # partitions between rooms, touching the outer wall: notches
             walls.append(box(x, min(y0, wall_y), x + WALL_M, max(y1, wall_y)))
-        for a, b in zip(xs, xs[1:]):
+        for a, b in itertools.pairwise(xs):
             door = round(rng.uniform(a + 1.0, b - 1.0 - DOOR_M) / PIXEL_M) * PIXEL_M
             doors.append(box(door, wall_y - 0.01, door + DOOR_M, wall_y + WALL_M + 0.01))
     free = box(0, 0, width, height)
