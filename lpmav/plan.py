@@ -125,8 +125,11 @@ def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1,
                 ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
                 at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
                       else "the map's own cell sizes")
+                hint = ("; a larger controller.w_l may give them progress at their size"
+                        if "progress" in r.why and mission.controller.objective == "weighted"
+                        else "")
                 notes.append(f"re-planned with cells <= {r.size:.2g} m: {len(r.cells)} of "
-                             f"{r.n_cells} cells ({ids}) {r.why} at {at}")
+                             f"{r.n_cells} cells ({ids}) {r.why} at {at}{hint}")
                 mission = replace(mission, max_cell_size=r.size)
                 continue
             except PlanInfeasible as e:
