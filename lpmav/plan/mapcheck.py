@@ -12,7 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-from shapely.geometry import LinearRing, Point as ShPoint, Polygon as ShPolygon
+import shapely.ops
+from shapely.geometry import LinearRing
+from shapely.geometry import Point as ShPoint
+from shapely.geometry import Polygon as ShPolygon
 
 from ..errors import MissionError
 from ..mission import Goal, Mission, Patrol, PatrolCells, check_thickness
@@ -229,3 +232,103 @@ def _near(geometry: shapely.Geometry) -> str:
     c = geometry.representative_point()
     return f"[{c.x:.3f}, {c.y:.3f}]"
 
+
+
+# --- narrow places (issue 14) -------------------------------------------------------------------
+
+#: What the planner's promise adds to twice the clearance (README, "What the planner promises"):
+#: where every passage is at least 2 * clearance + PASSAGE_MARGIN wide and the free space shrunk
+#: by the clearance is connected, auto cells plan.
+PASSAGE_MARGIN = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class NarrowPlace:
+    """A place of the free space narrower than the promise needs: ``width`` (m) across, at
+    ``at``; ``kind`` "passage" (the free space shrunk by the clearance is cut or pinched there)
+    or "gap" (a place cells fail in, too narrow for the clearance: a crack, a slot beside a
+    cabinet)."""
+
+    width: float
+    at: Point
+    kind: str
+
+    def text(self, clearance: float, margin: float = PASSAGE_MARGIN) -> str:
+        x, y = self.at
+        if self.kind == "passage":
+            return (f"passage {self.width:.2f} m wide at ({x:.2f}, {y:.2f}) is narrower than "
+                    f"2 x clearance + {margin:g} m = {2 * clearance + margin:.2f} m")
+        return (f"gap {self.width:.2f} m wide at ({x:.2f}, {y:.2f}) is narrower than "
+                f"2 x clearance + {margin:g} m = {2 * clearance + margin:.2f} m: no cell there "
+                "can hold the clearance from both its sides; widen it or make it part of the "
+                "wall (map.boundary or map.obstacles)")
+
+
+def narrow_places(free: ShPolygon, clearance: float, *, margin: float = PASSAGE_MARGIN,
+                  cells: Sequence[Polygon] = ()) -> list[NarrowPlace]:
+    """Where the free space breaks the promise: passages narrower than ``2 clearance + margin``
+    (the free space shrunk by the clearance is cut there, or pinched to less than ``margin``),
+    and, among ``cells`` (usually those that failed), the ones lying in a place that narrow.
+
+    Widths are measured at the narrow place as twice its distance to the nearest wall (exact
+    across a passage between parallel walls). Sorted narrowest first.
+    """
+    if clearance <= 0:
+        return []
+    walls = free.boundary
+    out: list[NarrowPlace] = []
+    shrunk = free.buffer(-clearance)
+    parts = _parts(shrunk)
+    if len(parts) > 1:  # cut: the narrowest link between each part and the largest one
+        parts.sort(key=lambda g: -g.area)
+        main = parts[0]
+        for part in parts[1:]:
+            a, b = shapely.ops.nearest_points(part, main)
+            mid = ShPoint((a.x + b.x) / 2, (a.y + b.y) / 2)
+            out.append(NarrowPlace(2 * walls.distance(mid), (mid.x, mid.y), "passage"))
+    for part in parts:  # pinched: where the shrunk free space is thinner than the margin
+        thick = part.buffer(-margin / 2)
+        pieces = _parts(thick)
+        if len(pieces) < 2:
+            continue
+        necks = part.difference(thick.buffer(margin / 2 * (1 + 1e-6)))
+        for neck in _parts(necks):
+            near = sum(1 for p in pieces if p.distance(neck) <= margin * 0.51)
+            if near >= 2:
+                c = neck.representative_point()
+                out.append(NarrowPlace(2 * walls.distance(c), (c.x, c.y), "passage"))
+    for cell in cells:
+        # narrow where no point within clearance + margin of the cell is half the promised
+        # width from the walls; its width is the one at the cell itself
+        around = _widest_point(free, walls, cell, clearance + margin)
+        at = _widest_point(free, walls, cell, 0.0)
+        if around is None or at is None or around[0] >= 2 * clearance + margin:
+            continue
+        if not any(math.dist(at[1], p.at) < 2 * clearance for p in out):
+            out.append(NarrowPlace(at[0], at[1], "gap"))
+    return sorted(out, key=lambda p: p.width)
+
+
+def _parts(geometry: shapely.Geometry) -> list[ShPolygon]:
+    if geometry.is_empty:
+        return []
+    return [g for g in getattr(geometry, "geoms", [geometry]) if g.area > 0]
+
+
+def _widest_point(free: ShPolygon, walls: shapely.Geometry, cell: Polygon,
+                  reach: float) -> tuple[float, Point] | None:
+    """The free width around a cell: twice the largest distance to a wall over the free space
+    within ``reach`` of the cell (a grid of points), and where. A cell beside a wide place
+    reaches into it; one in a crack or a slot does not."""
+    region = free.intersection(ShPolygon(cell).buffer(reach) if reach > 0 else ShPolygon(cell))
+    if region.is_empty:
+        return None
+    x0, y0, x1, y1 = region.bounds
+    h = max(reach, math.sqrt(region.area)) / 6
+    xs, ys = np.meshgrid(np.arange(x0, x1 + h, h), np.arange(y0, y1 + h, h))
+    pts = shapely.points(xs.ravel(), ys.ravel())
+    pts = pts[shapely.covers(region, pts)]
+    pts = np.concatenate([pts, [region.representative_point()]])
+    d = shapely.distance(walls, pts)
+    k = int(np.argmax(d))
+    return 2 * float(d[k]), (float(shapely.get_x(pts[k])), float(shapely.get_y(pts[k])))

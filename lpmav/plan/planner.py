@@ -18,6 +18,7 @@ from .lp import (CERT_TOL, PROGRESS_FLOOR, CellSolution, CellSpec, Infeasible, L
                  centred, solve_cells)
 from .lpdiag import _ceil3, _floor3, diagnose, no_progress, progress_limits
 from ..mission import Goal, Mission
+from .mapcheck import free_space, narrow_places
 from .parallel import Pool
 from .route import Routing, face_between, route
 
@@ -137,12 +138,17 @@ def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
     for round_ in range(RESPLIT_ROUNDS + 1):
         failed: list[Polygon] = []
         try:
-            result = _refined(mission, progress, pool, stage, unmerged,
-                              failed if round_ < RESPLIT_ROUNDS and mission.cells is None
-                              else None, started)
+            result = _refined(mission, progress, pool, stage, unmerged, failed, started)
         except PlanInfeasible as e:
-            if not failed:
+            if round_ == RESPLIT_ROUNDS or mission.cells is not None or not failed:
                 e.notes = tuple(notes) + e.notes
+                narrow = narrow_places(free_space(mission.boundary, mission.obstacles), mission.vehicle.clearance,
+                                       cells=failed)
+                if narrow:  # where the promise does not hold, say where, in metres
+                    text = "; ".join(p.text(mission.vehicle.clearance) for p in narrow[:6])
+                    more = f" (and {len(narrow) - 6} more)" if len(narrow) > 6 else ""
+                    e.summary = f"narrow places: {text}{more}" + (
+                        "\n" + e.summary if e.summary else "")
                 raise
             notes.append(f"re-split {len(failed)} auto cell(s) that failed their LP "
                          "(their pieces left unmerged) and re-planned")
@@ -196,18 +202,38 @@ def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Sta
              unmerged: list[Polygon], failed: list[Polygon] | None,
              started: float) -> PlanResult:
     notes: list[str] = []
+    previous: Mission | None = None
     for round_ in range(REFINE_ROUNDS + 1):
         pass_started = time.perf_counter()
         try:
             result = _plan_once(mission, progress, pool, stage,
                                 refine=round_ < REFINE_ROUNDS, unmerged=unmerged,
                                 failed=failed)
+        except MissionError as e:
+            if previous is None or mission.cells is not None:
+                raise
+            # the smaller cells could not be made (the layer's edges would not triangulate):
+            # the failures of the last size that could are the answer
+            notes.append(f"cells <= {mission.max_cell_size:.2g} m could not be made ({e.problem}); "
+                         "the failures below are those of the previous size")
+            mission, previous = previous, None
+            try:
+                result = _plan_once(mission, progress, pool, stage, refine=False,
+                                    unmerged=unmerged, failed=failed)
+            except PlanInfeasible as failure:
+                failure.notes = tuple(notes) + failure.notes
+                raise
+            return replace(result, notes=tuple(notes) + result.notes)
         except _Refine as r:
+            previous = mission
             ids = ", ".join(map(str, r.cells[:8])) + (", ..." if len(r.cells) > 8 else "")
             at = (f"{mission.max_cell_size:.2g} m" if mission.max_cell_size is not None
                   else "the map's own cell sizes")
+            hint = ("; a larger controller.w_l may give them progress at their size"
+                    if "progress" in r.why and mission.controller.objective == "weighted"
+                    else "")
             notes.append(f"re-planned with cells <= {r.size:.2g} m: {len(r.cells)} of "
-                         f"{r.n_cells} cells ({ids}) {r.why} at {at}")
+                         f"{r.n_cells} cells ({ids}) {r.why} at {at}{hint}")
             mission = replace(mission, max_cell_size=r.size)
             continue
         except PlanInfeasible as e:
