@@ -21,7 +21,7 @@ import shapely
 from .control import Command, Controller
 from .errors import MissionError
 from .gains import GainTable, GoalObjective, PatrolObjective
-from .geometry import build, centroid
+from .geometry import Decomposition, build, centroid, outward_normal
 from .mission import Mission, Point, Polygon, signed_area
 
 #: Judge tolerance (m): lp.md.
@@ -103,36 +103,73 @@ START_MARGIN_M = 0.02
 
 def default_starts(world: World, clearance: float, count: int | None = None,
                    seed: int = 0) -> list[Point]:
-    """Start points in every cell, clear of the clearance band where the cell allows it.
+    """Start points in every cell, clear of the clearance band where the cell allows it, and in
+    the cell's certified safe set (lp.md: every barrier of the cell ``h >= 0``).
 
     Without ``count``: each cell's centroid and the points halfway from it to each vertex.
     With ``count``: about that many in all, spread by area, at least one per cell (seeded).
-    Candidates within ``clearance + START_MARGIN_M`` of a wall are dropped; a cell left without
-    one gets a point of its part clear of the band, and only a cell entirely inside the band
-    gets a start in it (its point farthest from the walls): ``in_band`` finds those.
+    Candidates within ``clearance + START_MARGIN_M`` of a wall, or less than ``START_MARGIN_M``
+    inside one of the cell's barriers, are dropped: a point clear of the walls but outside its
+    cell's safe set (a wall face's line running on past the end of a short wall piece) is where
+    the certificate promises nothing. A cell left without one gets a point of its safe set clear
+    of the band, and only a cell with no such point gets a start in the band (its point farthest
+    from the walls): ``in_band`` finds those.
     """
     free = free_space(world)
     walls = free.boundary
     keep = clearance + START_MARGIN_M
     safe: shapely.Geometry | None = None
+    dec = build(world.cells) if clearance > 0 else None
     rng = random.Random(seed)
     areas = [signed_area(c) for c in world.cells]
     total = sum(areas)
     starts: list[Point] = []
-    for cell, area in zip(world.cells, areas):
+    for i, (cell, area) in enumerate(zip(world.cells, areas)):
         c = centroid(cell)
         if count is None:
             candidates = [c] + [((c[0] + v[0]) / 2, (c[1] + v[1]) / 2) for v in cell]
         else:
             n = max(1, round(count * area / total))
             candidates = [c] + [_sample(cell, rng) for _ in range(n - 1)]
-        ok = [p for p in candidates if walls.distance(shapely.Point(p)) >= keep]
+        rows = _barriers(dec, i, clearance + START_MARGIN_M) if dec is not None else []
+        ok = [p for p in candidates if walls.distance(shapely.Point(p)) >= keep
+              and all(a * p[0] + b * p[1] <= c for a, b, c in rows)]
         if not ok:
             if safe is None:
                 safe = shapely.buffer(free, -keep)
-            ok = [_clear_point(cell, safe, walls)]
+            ok = [_clear_point(cell, _clipped(safe, rows), walls)]
         starts.extend(ok)
     return starts
+
+
+def _barriers(dec: Decomposition, i: int, offset: float) -> list[tuple[float, float, float]]:
+    """Cell ``i``'s barriers as half-planes ``a x + b y <= c`` (lp.md: its wall faces moved in
+    by ``offset``, its corner barriers at ``offset`` from their corners)."""
+    cell = dec.cells[i]
+    rows = []
+    for k, nbr in enumerate(dec.neighbors[i]):
+        if nbr is None:
+            nx, ny = outward_normal(cell, k)
+            rows.append((nx, ny, nx * cell[k][0] + ny * cell[k][1] - offset))
+    for k, (mx, my) in dec.corners[i]:
+        q = cell[k]
+        rows.append((-mx, -my, -(mx * q[0] + my * q[1]) - offset))
+    return rows
+
+
+def _clipped(region: shapely.Geometry, rows: list[tuple[float, float, float]]) -> shapely.Geometry:
+    """``region`` cut to the half-planes ``rows``."""
+    x0, y0, x1, y1 = region.bounds if not region.is_empty else (0.0, 0.0, 0.0, 0.0)
+    big = 2.0 * (abs(x0) + abs(y0) + abs(x1) + abs(y1)) + 1.0
+    for a, b, c in rows:
+        # the half-plane a x + b y <= c as a large square on its inner side of the line
+        px, py = a * c, b * c  # the line's point nearest the origin (a, b is a unit normal)
+        tx, ty = -b, a
+        half = shapely.Polygon([(px + tx * big, py + ty * big), (px - tx * big, py - ty * big),
+                                (px - tx * big - a * 2 * big, py - ty * big - b * 2 * big),
+                                (px + tx * big - a * 2 * big, py + ty * big - b * 2 * big)])
+        region = shapely.intersection(region, half)
+    return region
 
 
 def _clear_point(cell: Polygon, safe: shapely.Geometry, walls: shapely.Geometry) -> Point:

@@ -7,9 +7,10 @@ import random
 from pathlib import Path
 
 import pytest
+from shapely.geometry import Point as ShPoint
 from shapely.geometry import Polygon as ShPolygon
 
-from lpmav.geometry import LAYER_FLOOR, decompose
+from lpmav.geometry import LAYER_FLOOR, build, decompose, outward_normal
 from lpmav.mission import parse
 from lpmav.plan import plan
 from lpmav.sim import default_starts, nominal_world, simulate_many
@@ -99,7 +100,20 @@ def _plan_and_fly(seed: int) -> None:
         if c.exit.__class__.__name__ == "FaceExit":
             assert c.S_l <= -0.01 * 1.0
     world = nominal_world(result.table)
-    runs = simulate_many(result.table, world, default_starts(world, 0.3, count=1, seed=seed))
+    starts = default_starts(world, 0.3, count=1, seed=seed)
+    # every start is in its cell's certified safe set (lp.md: each barrier h >= 0), checked
+    # here from the cells' wall faces and corner barriers, not with the sim's own code
+    dec = build(world.cells)
+    for p in starts:
+        i = next(k for k, c in enumerate(world.cells) if ShPolygon(c).covers(ShPoint(p)))
+        cell = dec.cells[i]
+        for k, nbr in enumerate(dec.neighbors[i]):
+            if nbr is None:
+                n = outward_normal(cell, k)
+                assert n[0] * (p[0] - cell[k][0]) + n[1] * (p[1] - cell[k][1]) <= -0.3, (p, i)
+        for k, m in dec.corners[i]:
+            assert m[0] * (p[0] - cell[k][0]) + m[1] * (p[1] - cell[k][1]) >= 0.3, (p, i)
+    runs = simulate_many(result.table, world, starts)
     assert all(r.success for r in runs), {(tuple(r.start), r.outcome) for r in runs
                                          if not r.success}
 
@@ -108,12 +122,11 @@ def test_generated_floor_plans_and_every_start_reaches_the_goal() -> None:
     _plan_and_fly(4)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 not done: the run from (11.06, 5.38), one of 245 "
-                   "starts, enters the clearance band: it starts 0.34 m from a pillar's corner "
-                   "but 0.27 m from the line of its cell's wall face (a 5 cm piece of the "
-                   "pillar's ragged side ending at that corner), where lp.md's barrier gives "
-                   "no promise")
 def test_generated_floor_seed_1_plans_and_every_start_reaches_the_goal() -> None:
+    """Its run from (11.06, 5.38) entered the band: that point is 0.34 m from a pillar's corner
+    but 0.27 m from the line of its cell's wall face (a 5 cm piece of the pillar's ragged side
+    ending at that corner), outside the cell's safe set, where lp.md promises nothing. The sim
+    now starts in the cells' safe sets (``default_starts``); such points remain in the cells."""
     _plan_and_fly(1)
 
 
