@@ -368,6 +368,7 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
             for q in _halved_to(limit, [v, w, b, a]):
                 quads[(q[3], q[2])] = q
     offsets = _inner_rings(rings, quads, links)
+    corners = _corner_cells(quads, fixed)  # after: it moves the quads' wall ends off the corners
     inner = ShPolygon(offsets[0], offsets[1:])
     if not inner.is_valid or inner.area <= 0:
         raise MissionError("", "map", _TRIANGULATION_FAILED)
@@ -398,7 +399,57 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
             pts.add(_mid(a, b))
     else:
         raise MissionError("", "map", _TRIANGULATION_FAILED)
-    return list(quads.values()), [list(t) for t in triangles]
+    return list(quads.values()) + corners, [list(t) for t in triangles]
+
+
+#: |sin| of the least turn at a convex wall corner that gets a corner cell (30 degrees).
+CORNER_TURN = 0.5
+
+
+def _corner_cells(quads: dict[tuple[Point, Point], list[Point]],
+                  fixed: dict[Point, Point]) -> list[list[Point]]:
+    """At a convex wall corner (the free space turns left by CORNER_TURN or more), one cell
+    holding both walls: the feet of the corner's spur end on the two walls, the corner and the
+    spur end; the two quads beside it end at the feet, square to their walls.
+
+    Two quads meeting on the corner's bisector each keep their own wall's clearance only up to
+    the bisector, and exactly there: a vehicle riding one wall's barrier into the corner crosses
+    the bisector on the other quad's barrier line, and one control period's overshoot puts it in
+    that quad's band (measured on the imported office: 0.22 m of a 0.25 m clearance). The quads
+    are changed in place (same inner edges); the corner cells are returned."""
+    ending = {q[1]: key for key, q in quads.items()}    # wall vertex -> quad whose wall ends there
+    starting = {q[0]: key for key, q in quads.items()}  # ... whose wall starts there
+    out = []
+    for v in sorted(set(ending) & set(starting)):
+        k1, k2 = ending[v], starting[v]
+        q1, q2 = quads[k1], quads[k2]
+        o = q1[2]
+        if v in fixed or q2[3] != o or o == v:
+            continue
+        u, w = q1[0], q2[1]
+        if _turn(u, v, w) < CORNER_TURN:
+            continue
+        f1, t1 = _foot(o, u, v)
+        f2, t2 = _foot(o, v, w)
+        if not (0.25 < t1 < 0.999 and 0.001 < t2 < 0.75):
+            continue
+        new1, corner, new2 = [u, f1, o, q1[3]], [f1, v, f2, o], [f2, w, q2[2], o]
+        if all(_strictly_convex(c) for c in (new1, corner, new2)):
+            quads[k1], quads[k2] = new1, new2
+            out.append(corner)
+    return out
+
+
+def _foot(p: Point, a: Point, b: Point) -> tuple[Point, float]:
+    """The foot of p on the line a-b, and its parameter along a -> b."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    t = ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)
+    return (a[0] + t * dx, a[1] + t * dy), t
+
+
+def _strictly_convex(poly: list[Point]) -> bool:
+    n = len(poly)
+    return all(_turn(poly[k - 1], poly[k], poly[(k + 1) % n]) > _COLLINEAR for k in range(n))
 
 
 def _inner_triangles(delaunay: type, pts: list[Point], inner: ShPolygon,

@@ -299,3 +299,16 @@ def test_imported_drawing_plans_and_simulates(tmp_path: Path, name: str,
     # the exported world holds the table's cells, also when the planner refined them
     table = lpmav.load_gains(gains)
     assert [tuple(c) for c in mission.load(world).cells or ()] == [c.vertices for c in table.cells]
+
+
+def test_imported_office_grid_plans_and_simulates(tmp_path: Path) -> None:
+    """Issue 13's criterion: the generated office grid, imported as it is, plans with the
+    default objective and the sim reaches the goal from every start (a grid over every cell)
+    without entering the clearance band. It failed from 5 of 615 starts: two layer quads met
+    on a room corner's bisector, and a run riding one wall's barrier into the corner crossed
+    into the other's band (0.22 m of 0.25); corner cells hold both walls now."""
+    out, gains = tmp_path / "office.yaml", tmp_path / "office.gains.json"
+    assert cli.main(["import", str(MAPS / "office_slam.yaml"), "-o", str(out),
+                     "--goal", "26,3"]) == 0
+    assert cli.main(["plan", str(out), "-o", str(gains), "-q"]) == 0
+    assert cli.main(["sim", str(gains), "-q"]) == 0
