@@ -321,3 +321,64 @@ def _widest_point(free: ShPolygon, walls: shapely.Geometry, cell: Polygon,
     d = shapely.distance(walls, pts)
     k = int(np.argmax(d))
     return 2 * float(d[k]), (float(shapely.get_x(pts[k])), float(shapely.get_y(pts[k])))
+
+
+@dataclass(frozen=True, slots=True)
+class BandGap:
+    """A point of cell ``cell`` at least the clearance from every wall but outside the cell's
+    safe set (lp.md: some barrier ``h < 0``), by ``depth`` m: the deepest such point sampled."""
+
+    cell: int
+    at: Point
+    depth: float
+    wall_distance: float
+
+
+def band_gaps(cells: Sequence[Polygon], neighbors: Sequence[Sequence[int | None]],
+              corners: Sequence[Sequence[tuple[int, Point]]], clearance: float, *,
+              step: float = 0.05) -> list[BandGap]:
+    """Where "clear of the walls" does not imply "inside the cell's safe set": per cell, the
+    deepest point (a grid of spacing ``step`` and points along every face) that is at least
+    ``clearance`` from the walls (the free space's boundary: the union of the cells') while one
+    of the cell's barriers is negative (its wall faces moved in by the clearance, its corner
+    barriers at the clearance from their corners). lp.md promises nothing there: a vehicle that
+    starts or enters a cell at such a point may come within less than the clearance of a wall.
+    Near a reflex corner some depth is unavoidable: a corner barrier is a line, the band it
+    approximates a disc (``clearance * (1 - cos 45 deg)`` at a square corner). Deepest first."""
+    if clearance <= 0:
+        return []
+    walls = shapely.union_all([ShPolygon(c) for c in cells]).boundary
+    out = []
+    for i, (cell, nbrs, cell_corners) in enumerate(zip(cells, neighbors, corners)):
+        rows = []
+        n = len(cell)
+        for k, nbr in enumerate(nbrs):
+            if nbr is None:
+                (x0, y0), (x1, y1) = cell[k], cell[(k + 1) % n]
+                length = math.hypot(x1 - x0, y1 - y0)
+                nx, ny = (y1 - y0) / length, (x0 - x1) / length
+                rows.append((nx, ny, nx * x0 + ny * y0 - clearance))
+        for k, (mx, my) in cell_corners:
+            rows.append((-mx, -my, -(mx * cell[k][0] + my * cell[k][1]) - clearance))
+        if not rows:
+            continue
+        poly = ShPolygon(cell)
+        x0, y0, x1, y1 = poly.bounds
+        gx, gy = np.meshgrid(np.arange(x0, x1 + step, step), np.arange(y0, y1 + step, step))
+        pts = [np.column_stack([gx.ravel(), gy.ravel()])]
+        for k in range(n):
+            a, b = np.asarray(cell[k]), np.asarray(cell[(k + 1) % n])
+            m = max(2, int(np.linalg.norm(b - a) / step) + 2)
+            pts.append(a + np.linspace(0.0, 1.0, m)[:, None] * (b - a))
+        P = np.concatenate(pts)
+        P = P[shapely.intersects_xy(poly, P[:, 0], P[:, 1])]
+        if len(P) == 0:
+            continue
+        R = np.asarray(rows)
+        h = np.min(R[:, 2][None, :] - P @ R[:, :2].T, axis=1)  # each barrier's h, the least
+        d = shapely.distance(walls, shapely.points(P))
+        bad = (d >= clearance) & (h < 0)
+        if bad.any():
+            j = int(np.argmin(np.where(bad, h, np.inf)))
+            out.append(BandGap(i, (float(P[j, 0]), float(P[j, 1])), float(-h[j]), float(d[j])))
+    return sorted(out, key=lambda g: -g.depth)

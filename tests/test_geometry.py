@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -382,3 +383,64 @@ def test_valid_room_is_planned(data, tmp_path, capsys):
     status = cli.main(["plan", str(path), "-q"])
     err = capsys.readouterr().err
     assert status == 0, err
+
+
+# --- clear of the walls implies inside the cell's safe set (issue 14) --------------------------
+
+def _deepest_gap(m: mission_mod.Mission) -> float:
+    from lpmav.mapcheck import band_gaps
+    dec = decompose(m)
+    gaps = band_gaps(dec.cells, dec.neighbors, dec.corners, m.vehicle.clearance, step=0.02)
+    return gaps[0].depth if gaps else 0.0
+
+
+def test_band_gaps_measure_a_cell_that_runs_past_a_wall_end() -> None:
+    """Two explicit cells around a reflex corner (0, 0): the upper cell's wall face
+    (-1, 0)-(0, 0) ends there, but the cell runs on along its line to x = 1 (its face (0, 0)-
+    (1, 0) is shared with the cell below, whose wall x = 0 turns down at the corner). Points of
+    that shared face with x >= c are c or more from every wall yet violate the upper cell's
+    barrier y >= c by c: a vehicle entering from below there is promised nothing."""
+    c = 0.3
+    # free space: an L around the corner (0, 0); wall y = 0 for x <= 0, wall x = 0 for y <= 0
+    lower = ((-1.0, 0.0), (0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (-1.0, 1.0))
+    right = ((0.0, -1.0), (1.0, -1.0), (1.0, 0.0), (0.0, 0.0))
+    from lpmav.geometry import build
+    from lpmav.mapcheck import band_gaps
+    dec = build([lower, right])
+    gaps = band_gaps(dec.cells, dec.neighbors, dec.corners, c, step=0.01)
+    upper = next(g for g in gaps if dec.cells[g.cell] == dec.cells[0])
+    # by hand: the deepest such points are on the shared face, y = 0, c <= x <= 1 - c
+    assert upper.depth == pytest.approx(c, abs=0.011)
+    assert upper.wall_distance >= c
+    walls = shapely.union_all([ShPolygon(lower), ShPolygon(right)]).boundary
+    assert walls.distance(ShPoint(upper.at)) == pytest.approx(upper.wall_distance)
+
+
+_MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+@pytest.mark.parametrize("name", ["building", "office", "patrol", "lroom", "lroom_patrol"])
+def test_shipped_cells_clear_of_the_walls_are_in_their_safe_sets(name: str) -> None:
+    """Within every cell, a point at least the clearance from every wall is inside the cell's
+    safe set, up to what lp.md's corner barriers leave at a square corner (a line where the
+    band is a disc: clearance * (1 - cos 45 deg) = 0.29 clearances). Measured: 0.25-0.29."""
+    m = mission_mod.load(_MISSIONS / f"{name}.yaml")
+    c = m.vehicle.clearance
+    assert _deepest_gap(m) <= c * (1 - math.cos(math.pi / 4)) + 0.005
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 not done: a door throat's taper runs from a "
+                   "jamb's corner to its end narrowed by the clearance 1.5 clearances on; "
+                   "the jamb face's band reaches 0.36-0.40 clearances into it past the jamb "
+                   "(imported DXF 0.10 m of 0.25 at (8.37, 3.15), ragged floors 0.109 m of 0.3)")
+def test_imported_cells_clear_of_the_walls_are_in_their_safe_sets() -> None:
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "gen_ragged", Path(__file__).resolve().parent.parent / "tools" / "gen_ragged.py")
+    assert spec is not None and spec.loader is not None
+    gen_ragged = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen_ragged)
+    m = mission_mod.parse(gen_ragged.ragged_floor(4, width=16.0, height=12.0, gaps=False),
+                          source="floor.yaml")
+    c = m.vehicle.clearance
+    assert _deepest_gap(m) <= c * (1 - math.cos(math.pi / 4)) + 0.005
