@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lpmav import cli, gains, sim
+from lpmav import cli, gains, mission, sim
 from lpmav.gains import FaceExit
+from lpmav.geometry import decompose
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
@@ -62,7 +63,9 @@ def _explicit(tmp_path: Path, name: str, controller: dict[str, object]) -> Path:
 
 @pytest.mark.parametrize("name, wording", [
     ("lroom_patrol", r"cell (\d+) on the patrol loop cannot make progress to cell (\d+)"),
-    ("lroom", r"cell (\d+) cannot make progress to its exit \(face \d+, to cell (\d+)\)"),
+    # the L-room's own cells all make progress with these weights since its corners got
+    # corner cells (issue 14); the office's do not
+    ("office", r"cell (\d+) cannot make progress to its exit \(face \d+, to cell (\d+)\)"),
 ])
 def test_weighted_without_progress_fails_with_a_w_l_that_works(name, wording, tmp_path, capsys):
     """The paper's weights (w_b = w_l = 1) leave some cells of the L-room without progress: the
@@ -109,9 +112,10 @@ def test_a_failed_refinement_names_final_cells_keeps_its_notes_and_draws_them(tm
 
 
 def test_refinement_notes_are_printed_on_success(tmp_path, capsys):
-    """c_v 0.5 on the L-room: more cells than the 16 of the map's own decomposition, and the
-    user reads why (the notes of every pass, not only the last)."""
+    """c_v 0.5 on the L-room: more cells than the map's own decomposition has, and the user
+    reads why (the notes of every pass, not only the last)."""
     data = yaml.safe_load((MISSIONS / "lroom.yaml").read_text())
+    own = len(decompose(mission.load(MISSIONS / "lroom.yaml")).cells)
     data["controller"] = {"c_v": 0.5}
     path = tmp_path / "c05.yaml"
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
@@ -119,7 +123,7 @@ def test_refinement_notes_are_printed_on_success(tmp_path, capsys):
     captured = capsys.readouterr()
     notes = re.findall(r"^note: re-planned with cells <= [\d.]+ m: \d+ of (\d+) cells",
                        captured.err, re.MULTILINE)
-    assert notes and notes[0] == "16"
+    assert notes and notes[0] == str(own)
     assert re.search(r"; \d passes, the earlier ones", captured.out)
 
 
