@@ -448,7 +448,7 @@ def matrix(request: pytest.FixtureRequest, tables: dict[str, Path],
     """Every selected row, started at once on a pool of PARALLEL flights: name -> Future.
     Each test measures its own flight (parsing the log takes CPU the flights should have)."""
     chosen = {item.callspec.params["scenario"].name for item in request.session.items
-              if item.module is request.module and hasattr(item, "callspec")
+              if getattr(item, "module", None) is request.module and hasattr(item, "callspec")
               and "scenario" in item.callspec.params}
     root = tmp_path_factory.mktemp("faults")
     with concurrent.futures.ThreadPoolExecutor(max_workers=PARALLEL) as pool:
