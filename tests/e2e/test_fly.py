@@ -444,24 +444,67 @@ def test_lossy_link_lives_on_every_message(launch: Launcher, tables: dict[str, P
 
 @pytest.mark.e2e
 def test_autopilot_killed_mid_flight(launch: Launcher, tables: dict[str, Path]) -> None:
-    """The autopilot dies in flight: lpmav aborts on the silent link, tries LOITER twice and says
-    why it failed (nothing heard), quoting no STATUSTEXT from before ("Takeoff to 1.5 m"), and
-    the warning is in the log's events."""
+    """The autopilot dies in flight: lpmav aborts on the silent link, asks for LOITER saying so
+    at every try (it was silent for 31 s), then says why it failed (nothing heard), quoting no
+    STATUSTEXT from before ("Takeoff to 1.5 m"); the warning is in the log's events."""
     run = launch(MISSIONS / "building.yaml", tables["building"], log=True)
     run.wait_line(r"^cell: cell \d+ \(from", timeout=40)
     stop(run.mock)
     t_kill = time.monotonic()
-    status = run.fly.wait(timeout=30)
+    status = run.fly.wait(timeout=60)
     lines = run._drain()
     out = "\n".join(lines)
     assert status == 1, out
     assert re.search(r"link lost: nothing from the autopilot for 3\.\d s: abort", out), out
+    asks = [ln for ln in lines if ln.startswith("asking for LOITER again")]
+    assert len(asks) == 9 and all("nothing heard for" in ln for ln in asks), out
     recovery = [ln for ln in lines if "recovery incomplete" in ln]
     assert recovery and "nothing heard from the autopilot" in recovery[0], out
-    assert "Takeoff" not in recovery[0] and time.monotonic() - t_kill < 15
+    assert "Takeoff" not in recovery[0] and time.monotonic() - t_kill < 45
     assert run.log is not None
     events = [e for e in replay.read(run.log).events if e.kind == "recovery"]
     assert events and events[0].level == "warning" and "LOITER" in events[0].text
+
+
+STUCK_ROOM = """lpmav: 1
+name: stuck
+frame: enu
+map:
+  boundary: [[0, 0], [16, 0], [16, 12], [0, 12]]
+  obstacles:
+    - [[7, 5], [8, 5], [8, 7], [7, 7]]
+  cells: auto
+objective:
+  goal: [11, 6]
+vehicle: {order: 1, max_speed: 1.0, altitude: 1.5, clearance: 0.3}
+controller: {c_b: 0.2, c_v: 0.1}
+"""
+
+
+@pytest.mark.e2e
+def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
+                                                               tmp_path: Path) -> None:
+    """A table whose south cell has S_l = 0 (the planner warns: no guaranteed progress): the
+    vehicle settles inside it; past max(2 x the cell's expected exit, 15 s) the watchdog says
+    so, holds position for --stall-patience, then aborts to LOITER (exit 1), a stall event in
+    the log."""
+    mission_path = tmp_path / "stuck.yaml"
+    mission_path.write_text(STUCK_ROOM, encoding="utf-8")
+    gains_path, world = tmp_path / "stuck.gains.json", tmp_path / "stuck.world.yaml"
+    assert cli.main(["plan", str(mission_path), "-o", str(gains_path),
+                     "--export-cells", str(world)]) == 0
+    run = launch(world, gains_path, at=(3.0, 1.0), log=True, fly=("--stall-patience", "3"))
+    flight = run.finish(timeout=90)
+    assert flight.status == 1, flight.out
+    stall = re.search(r"^stall: no progress in cell 0 for (\d+) s; expected exit \(no certified "
+                      r"time\) (\d+) s: holding; abort in 3 s$", flight.out, re.M)
+    assert stall and int(stall.group(1)) >= max(2 * int(stall.group(2)), 15), flight.out
+    assert flight.lines[-1].startswith("aborted: no progress in cell 0"), flight.out
+    assert flight.truth.mode[-1] == "LOITER"
+    assert flight.log is not None
+    events = [e for e in replay.read(flight.log).events if e.kind == "stall"]
+    assert len(events) == 1 and events[0].level == "warning"
+    min_clearance(flight.truth, flight.world)
 
 
 @pytest.mark.e2e
