@@ -120,6 +120,12 @@ def _sim_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     sp.add_argument("--t-max", type=_positive, default=300.0, metavar="S",
                     help="simulated seconds allowed per start (default 300)")
     sp.add_argument("--seed", type=int, default=0, help="seed of starts and noise (default 0)")
+    sp.add_argument("--lag", type=_nonnegative, default=0.0, metavar="S",
+                    help="order 1: the vehicle follows the command with a first-order lag of "
+                    "this time constant, as real autopilots do (default 0: an ideal vehicle)")
+    sp.add_argument("--response-time", type=_nonnegative, default=0.0, metavar="S",
+                    help="the controller's lag compensation, as 'lpmav fly --response-time' "
+                    "(default 0: off)")
     sp.add_argument("--plot", type=Path, metavar="PNG", help="draw the trajectories")
     sp.add_argument("--log", type=Path, metavar="OUT.mcap",
                     help="record every run (MCAP, for lpmav replay and Foxglove)")
@@ -205,6 +211,10 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     help="'goal reached' once the goal, averaged over 1 s, is this close and the "
                     "vehicle still (default 0.1 m); PX4 SIH, whose position hold wanders 0.2-0.5 "
                     "m with its estimator, needs 0.2")
+    sp.add_argument("--response-time", type=_nonnegative, default=0.0, metavar="S",
+                    help="order 1: the autopilot's velocity time constant; the command gets a "
+                    "lag compensation from the velocity estimate (README 'Known limits'; "
+                    "measured: ArduCopter 0.7, PX4 1.1-1.5; default 0: off)")
     sp.add_argument("--no-approach", action="store_true",
                     help="no final approach: the certified field alone flies to the goal "
                     "(default: a position target at the goal within ~1.5 m of it)")
@@ -423,7 +433,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
              else sim.nominal_world(table))
     starts = sim.default_starts(world, table.params.clearance, args.starts, args.seed)
     options = sim.SimOptions(period_s=1.0 / args.rate, t_max_s=args.t_max, noise_m=args.noise,
-                             seed=args.seed)
+                             seed=args.seed, lag_s=args.lag,
+                             response_time_s=args.response_time)
     progress = _Progress(f"simulating {len(starts)} starts")
     started = time.perf_counter()
     try:
@@ -474,7 +485,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
                          arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout,
                          link_timeout_s=args.link_timeout, on_stall=args.on_stall,
                          stall_patience_s=args.stall_patience, approach=not args.no_approach,
-                         goal_tolerance_m=args.goal_tolerance)
+                         goal_tolerance_m=args.goal_tolerance,
+                         response_time_s=args.response_time)
     recorder = None
     log_path = None
     if not args.no_log:
@@ -488,7 +500,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
             metadata={**flight_log.flight_metadata(link=args.link, autopilot="detected at connect",
                                                    argv=["lpmav", *sys.argv[1:]],
                                                    start_ns=start_ns),
-                      "fix_timeout_s": f"{args.fix_timeout:g}"},
+                      "fix_timeout_s": f"{args.fix_timeout:g}",
+                      "response_time_s": repr(float(args.response_time))},
             gains_json=args.gains.read_bytes())
     tty = sys.stdout.isatty()
     status = _StatusLine() if tty else None

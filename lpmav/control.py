@@ -9,6 +9,16 @@ inside the polygon of the relative vectors to the cell's vertex landmarks. Switc
 through the exit face is immediate (the next cell's law is valid there, and it does not apply a
 law beyond its exit face); leaving through any other face needs the origin to be more than
 ``hysteresis_m`` outside, so that fix noise at a face does not flip between two laws.
+
+Order 1 on a vehicle that lags (``response_time_s`` = tau > 0): the certificate assumes the
+commanded velocity is flown at once, but a real autopilot's velocity follows its setpoint like a
+first-order lag, ``dv/dt = (u_cmd - v) / tau``. Within a cell the field is affine,
+``u(p) = a - G p`` with ``G = sum_j K1_j`` (the 2x2 blocks of ``K1``), so along the flight
+``du/dt = -G v``. Commanding ``u_cmd = u(p) + tau du/dt = u(p) - tau G v`` (``v`` the vehicle's
+velocity estimate) makes the tracking error ``e = v - u(p)`` obey ``de/dt = -e / tau``: the lag
+error that the field's own variation would keep up (about ``tau |G v|``) is gone, and what is left
+decays from the jumps of ``u`` at cell switches and from link cuts. With ``tau = 0`` (the default)
+or no velocity, the law is the certified one exactly.
 """
 from __future__ import annotations
 
@@ -59,6 +69,7 @@ class _Cell:
     next: int  # -1 in a goal cell
     goal: int  # goal landmark id, -1 elsewhere
     neighbors: tuple[int, ...]
+    g: tuple[float, float, float, float]  # G = sum_j K1_j (row-major): u(p) = a - G p
 
 
 class Controller:
@@ -71,13 +82,20 @@ class Controller:
     hysteresis_m : how far outside a cell (across a non-exit face) the vehicle may be before the
         controller looks for another cell.
     goal_tolerance_m : distance to the goal under which the status is "goal".
+    response_time_s : order 1: the vehicle's velocity time constant tau (s); the command gets the
+        lag compensation ``-tau G v`` when ``step`` is given the velocity (module docstring).
+        0 (the default): the certified law as it is.
     """
 
     def __init__(self, table: GainTable, period_s: float = 0.05, *,
                  hysteresis_m: float = HYSTERESIS_M,
-                 goal_tolerance_m: float = GOAL_TOLERANCE_M) -> None:
+                 goal_tolerance_m: float = GOAL_TOLERANCE_M,
+                 response_time_s: float = 0.0) -> None:
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
+        if not response_time_s >= 0:
+            raise ValueError("response_time_s must be >= 0")
+        self.response_time_s = float(response_time_s)
         self.table = table
         self.period_s = float(period_s)
         self.hysteresis_m = float(hysteresis_m)
@@ -99,7 +117,9 @@ class Controller:
     def step(self, fixes: Mapping[int, Fix], velocity: Fix | None = None) -> Command:
         """One control step from fresh fixes ``{landmark id: (d_east, d_north)}`` (landmark - vehicle).
 
-        ``velocity`` (m/s, ENU) is required for order 2. Pure apart from the current cell.
+        ``velocity`` (m/s, ENU) is required for order 2; for order 1 it is used only with
+        ``response_time_s > 0`` (None: no lag compensation this step). Pure apart from the
+        current cell.
         """
         if self.order == 2 and velocity is None:
             raise ValueError("order 2: velocity is required")
@@ -120,6 +140,11 @@ class Controller:
                 status = "goal"
         lim = self.u_max
         if self.order == 1:
+            tau = self.response_time_s
+            if tau > 0 and velocity is not None:  # u + tau du/dt, du/dt = -G v (module docstring)
+                g, (vx, vy) = c.g, velocity
+                ue -= tau * (g[0] * vx + g[1] * vy)
+                un -= tau * (g[2] * vx + g[3] * vy)
             v = (min(lim, max(-lim, ue)), min(lim, max(-lim, un)))
             return Command(v, None, cell, status, (ue, un), distance)
         assert velocity is not None
@@ -234,8 +259,12 @@ def _prepare(table: GainTable) -> list[_Cell]:
         goal_id = by_position.get(c.exit.goal, -1) if not isinstance(c.exit, FaceExit) else -1
         if exit_face < 0 and goal_id < 0 and goal is not None:
             goal_id = by_position.get(goal, -1)
+        m = len(c.landmark_ids)
+        ke, kn = c.K1[0], c.K1[1]
+        g = (sum(ke[2 * j] for j in range(m)), sum(ke[2 * j + 1] for j in range(m)),
+             sum(kn[2 * j] for j in range(m)), sum(kn[2 * j + 1] for j in range(m)))
         out.append(_Cell(id=c.id, polygon=tuple(polygon), landmarks=c.landmark_ids,
                          k1_east=c.K1[0], k1_north=c.K1[1],
                          k2=(k2[0], k2[1], k2[2], k2[3]), exit_face=exit_face, next=nxt,
-                         goal=goal_id, neighbors=tuple(n for _, n in c.neighbors)))
+                         goal=goal_id, neighbors=tuple(n for _, n in c.neighbors), g=g))
     return out

@@ -77,6 +77,7 @@ class FlyOptions:
     approach: bool = True  # the final approach near the goal (lpmav.approach)
     on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.watchdog
     stall_patience_s: float = 10.0  # hold after a stall this long, then abort
+    response_time_s: float = 0.0  # order 1: the lag compensation (lpmav.control)
 
 
 #: The loop's phase lock: ticks drift toward PHASE_LAG_S after the newest fix's arrival, by at
@@ -142,7 +143,7 @@ class Flight(Sequences):
         self.table, self.link, self.o = table, link, options
         self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
         self.period_s = 1.0 / options.rate_hz
-        self.ctl = Controller(table, self.period_s)
+        self.ctl = Controller(table, self.period_s, response_time_s=options.response_time_s)
         self.vehicle = Vehicle(sysid=options.sysid, compid=options.compid,
                                fix_source=options.fix_source,
                                our_ids=(link.mav.srcSystem, link.mav.srcComponent))
@@ -269,10 +270,11 @@ class Flight(Sequences):
             fixes, ages = self._fresh_fixes(now)
             velocity = self._velocity(now)
             blind = self.table.order == 2 and velocity is None
+            give_v = self.table.order == 2 or self.ctl.response_time_s > 0
             if blind:  # no fresh velocity telemetry: the order-2 law cannot run, hover
                 cmd = Command((0.0, 0.0), None, self.ctl.cell, "stale", (0.0, 0.0), None)
             else:
-                cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
+                cmd = self.ctl.step(fixes, velocity if give_v else None)
             ok = cmd.status in ("ok", "goal") and not blind
             check = self._monitor(cmd, fixes) if ok and self.o.fixes == "mavlink" else None
             target = None
@@ -598,7 +600,8 @@ class Flight(Sequences):
             return
         t = time.time_ns()
         self.rec.fixes(t, fixes, ages)
-        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent,
+        give_v = self.table.order == 2 or self.ctl.response_time_s > 0
+        self.rec.control(t, fixes, velocity if give_v else None, cmd, sent,
                          target=target)
         if check is not None:
             self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks)

@@ -635,7 +635,8 @@ def check(flight: Flight) -> CheckResult:
     if table is None:
         raise LogError(flight.source, "no gain table stored in the log (gains.json): cannot check")
     params = {k: float(flight.meta(k) or d) for k, d in
-              (("period_s", 0.05), ("hysteresis_m", 0.1), ("goal_tolerance_m", 0.1))}
+              (("period_s", 0.05), ("hysteresis_m", 0.1), ("goal_tolerance_m", 0.1),
+                                     ("response_time_s", 0.0))}
     controllers: dict[int, Controller] = {}
     first_t: dict[int, int] = {}
     steps = differing = 0
@@ -645,7 +646,8 @@ def check(flight: Flight) -> CheckResult:
         if ctl is None:
             ctl = controllers[rec.run] = Controller(table, params["period_s"],
                                                     hysteresis_m=params["hysteresis_m"],
-                                                    goal_tolerance_m=params["goal_tolerance_m"])
+                                                    goal_tolerance_m=params["goal_tolerance_m"],
+                                                    response_time_s=params["response_time_s"])
             first_t[rec.run] = rec.t_ns
         if rec.reset:
             ctl.reset()

@@ -1,7 +1,8 @@
 """Closed-loop simulation of ``lpmav.Controller`` in a nominal or deformed world, judged by geometry.
 
 The vehicle is the paper's ideal integrator (order 1: velocity = command; order 2: acceleration =
-command), integrated exactly over each control period (zero-order hold). Fixes are the world's
+command), integrated exactly over each control period (zero-order hold); order 1 optionally
+with a first-order velocity lag, ``dv/dt = (command - v) / lag_s``, as real autopilots fly. Fixes are the world's
 landmarks minus the true position, for the landmarks of the true cell and its neighbours (what a
 camera would see), with optional Gaussian noise. The judge works on the world's geometry only:
 the free space is the union of the world's cells, and a run fails if it ever leaves it, or
@@ -142,7 +143,11 @@ def free_space(world: World) -> shapely.Geometry:
 
 @dataclass(frozen=True, slots=True)
 class SimOptions:
-    """Control period (s), time limit (s), fix noise (m, std per axis), goal tolerance (m)."""
+    """Control period (s), time limit (s), fix noise (m, std per axis), goal tolerance (m).
+
+    ``lag_s``: order 1, the vehicle's velocity time constant (0: ideal, velocity = command).
+    ``response_time_s``: the Controller's lag compensation (``Controller(response_time_s=)``).
+    """
 
     period_s: float = 0.05
     t_max_s: float = 300.0
@@ -151,6 +156,8 @@ class SimOptions:
     settle_s: float = 1.0
     seed: int = 0
     laps: int = 1
+    lag_s: float = 0.0
+    response_time_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -163,22 +170,23 @@ class _Prepared:
     walls: shapely.Geometry
 
 
-_last: tuple[GainTable, World, float, float, _Prepared] | None = None
+_last: tuple[GainTable, World, tuple[float, float, float], _Prepared] | None = None
 
 
 def _prepared(table: GainTable, world: World, options: SimOptions) -> _Prepared:
     """The shared parts for this table, world and options; the last ones are kept (by identity:
     ``simulate_many`` and ``lpmav sim`` call ``simulate`` once per start with the same objects)."""
     global _last
-    if (_last is not None and _last[0] is table and _last[1] is world
-            and _last[2] == options.period_s and _last[3] == options.goal_tolerance_m):
-        return _last[4]
-    ctl = Controller(table, options.period_s, goal_tolerance_m=options.goal_tolerance_m)
+    key = (options.period_s, options.goal_tolerance_m, options.response_time_s)
+    if _last is not None and _last[0] is table and _last[1] is world and _last[2] == key:
+        return _last[3]
+    ctl = Controller(table, options.period_s, goal_tolerance_m=options.goal_tolerance_m,
+                     response_time_s=options.response_time_s)
     L = world.landmarks
     visible = tuple(tuple((i, L[i][0], L[i][1]) for i in ids) for ids in _visibility(table))
     free = free_space(world)
     prep = _Prepared(ctl, visible, free, free.boundary)
-    _last = (table, world, options.period_s, options.goal_tolerance_m, prep)
+    _last = (table, world, key, prep)
     return prep
 
 
@@ -193,6 +201,9 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
     visible = prep.visible
     polys = world.cells
     dt = options.period_s
+    lag = options.lag_s if table.order == 1 else 0.0
+    decay = math.exp(-dt / lag) if lag > 0 else 0.0  # exact first-order lag over one period
+    give_v = table.order == 2 or options.response_time_s > 0
     p = [float(start[0]), float(start[1])]
     v = [0.0, 0.0]
     true_cell = _true_cell(polys, p, None, table)
@@ -217,11 +228,15 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
                             y - py + (0.0 + math.sin(x2pi) * g2rad * sigma))
         else:
             fixes = {i: (x - px + 0.0, y - py + 0.0) for i, x, y in seen}
-        cmd = ctl.step(fixes, (v[0], v[1]) if table.order == 2 else None)
+        cmd = ctl.step(fixes, (v[0], v[1]) if give_v else None)
         if record:
             commands.append(cmd)
             fix_log.append(fixes)
-        if table.order == 1:
+        if table.order == 1 and lag > 0:
+            (ux, uy), w = cmd.velocity, lag * (1.0 - decay)
+            p = [p[0] + ux * dt + (v[0] - ux) * w, p[1] + uy * dt + (v[1] - uy) * w]
+            v = [ux + (v[0] - ux) * decay, uy + (v[1] - uy) * decay]
+        elif table.order == 1:
             v = [cmd.velocity[0], cmd.velocity[1]]
             p = [p[0] + v[0] * dt, p[1] + v[1] * dt]
         else:
@@ -251,8 +266,11 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
             outcome, t_goal = "lap", t
             break
     P = np.asarray(ps)
+    # a lagging vehicle moves on a curve between samples: judged like order 2, with its largest
+    # acceleration (|command - v| <= 2 sqrt(2) u_max, over lag_s)
     verdict, min_clear = _judge(prep.free, prep.walls, P, table.params.clearance,
-                                order=table.order, accel_max=table.params.u_max, period_s=dt)
+                                order=2 if lag > 0 else table.order, period_s=dt,
+                                accel_max=table.params.u_max * (2.83 / lag if lag > 0 else 1.0))
     if verdict is not None:
         outcome = verdict
     return Run(start=(float(start[0]), float(start[1])), t=np.asarray(ts), p=P,

@@ -62,14 +62,16 @@ def record_sim(path: str | Path, table: GainTable, world: World, runs: Sequence[
                    metadata={"lpmav_version": __version__, "link": "sim", "autopilot": "sim",
                              "command_line": " ".join(argv), "world": world.name,
                              "runs": len(runs), "noise_m": options.noise_m,
-                             "seed": options.seed, "t_max_s": options.t_max_s})
+                             "seed": options.seed, "t_max_s": options.t_max_s,
+                             "lag_s": options.lag_s,
+                             "response_time_s": repr(float(options.response_time_s))})
     t_ns = start_ns
     ok = 0
     try:
         for i, run in enumerate(runs):
             recorded = _recorded(table, world, run, options, i)
             t_ns = _write_run(rec, i, recorded, t_ns, table.params.altitude,
-                              velocity_input=table.order == 2)
+                              velocity_input=table.order == 2 or options.response_time_s > 0)
             ok += run.success
             t_ns += int(RUN_GAP_S * 1e9)
             if progress is not None:

@@ -128,3 +128,33 @@ def test_public_api_of_interfaces_md(tmp_path):
         lpmav.load_gains(tmp_path / "bad.json")
     cmd = lpmav.Controller(table, period_s=0.05).step(fixes_at(table, (1.0, 1.0)), velocity=None)
     assert isinstance(cmd, lpmav.Command) and cmd.cell == 0
+
+
+def test_response_time_zero_or_no_velocity_is_the_certified_law():
+    plain = lpmav.Controller(TABLE)
+    off = lpmav.Controller(TABLE, response_time_s=0.0)
+    no_v = lpmav.Controller(TABLE, response_time_s=1.3)
+    for p in [(1.3, 2.7), (6.0, 0.9), (10.4, 3.1)]:
+        f = fixes_at(TABLE, p)
+        assert off.step(f, (0.4, -0.2)) == plain.step(f) == no_v.step(f)
+
+
+@pytest.mark.parametrize("p, v", [((1.3, 2.7), (0.5, -0.3)), ((6.0, 1.5), (0.8, 0.1)),
+                                  ((9.5, 2.5), (0.2, -0.2))])
+def test_lag_compensation_is_the_field_a_response_time_ahead(p, v):
+    """u(p) - tau G v equals u(p + tau v) within the cell (the field is affine there): checked by
+    flying the plain law from fixes taken tau v further on."""
+    tau = 0.7
+    comp = lpmav.Controller(TABLE, response_time_s=tau).step(fixes_at(TABLE, p), v)
+    ahead = (p[0] + tau * v[0], p[1] + tau * v[1])
+    plain = lpmav.Controller(TABLE)
+    plain.step(fixes_at(TABLE, p))  # the same cell as the compensated one
+    want = plain.step({i: fixes_at(TABLE, ahead)[i] for i in fixes_at(TABLE, p)})
+    assert comp.cell == want.cell
+    assert comp.u == pytest.approx(want.u, abs=1e-12)
+    assert comp.u != pytest.approx(lpmav.Controller(TABLE).step(fixes_at(TABLE, p)).u, abs=1e-3)
+
+
+def test_response_time_must_not_be_negative():
+    with pytest.raises(ValueError, match="response_time_s"):
+        lpmav.Controller(TABLE, response_time_s=-0.1)

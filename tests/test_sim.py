@@ -109,3 +109,48 @@ def test_world_numbering_follows_the_export(tables, tmp_path):
     table = gains.load(tmp_path / "o.json")
     world = sim.deformed_world(table, mission.load(world_path))
     assert world.landmarks == table.landmarks
+
+
+SITL_ROOM = Path(__file__).resolve().parent / "sitl" / "room.yaml"
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    """The SITL tests' room (c_b 0.2, clearance 0.3 m), planned once."""
+    path = tmp_path_factory.mktemp("room") / "room.gains.json"
+    assert cli.main(["plan", str(SITL_ROOM), "-o", str(path), "-q"]) == 0
+    return gains.load(path)
+
+
+@pytest.mark.parametrize("lag, start", [(1.1, (0.825, 1.913)), (1.3, (1.071, 2.796))])
+def test_a_lagging_vehicle_keeps_the_band_only_with_the_lag_compensation(room, lag, start):
+    """A first-order velocity lag (PX4-like) takes the vehicle into the clearance band near a
+    wall; the controller's compensation for that response time keeps it out."""
+    world = sim.nominal_world(room)
+    bare = sim.simulate(room, world, start, sim.SimOptions(lag_s=lag))
+    assert bare.outcome == "entered the clearance band"
+    fixed = sim.simulate(room, world, start, sim.SimOptions(lag_s=lag, response_time_s=lag))
+    assert fixed.outcome == "goal" and fixed.min_clearance_m > room.params.clearance
+
+
+def test_lag_zero_is_the_ideal_vehicle(room):
+    world = sim.nominal_world(room)
+    a = sim.simulate(room, world, (3.0, 6.0), sim.SimOptions())
+    b = sim.simulate(room, world, (3.0, 6.0), sim.SimOptions(lag_s=0.0, response_time_s=0.0))
+    assert a.outcome == b.outcome == "goal" and np.array_equal(a.p, b.p)
+    lagging = sim.simulate(room, world, (3.0, 6.0), sim.SimOptions(lag_s=0.7), record=True)
+    # from rest, one period of a first-order lag reaches 1 - exp(-dt / tau) of the command
+    u = np.asarray(lagging.commands[0].velocity)
+    assert lagging.v[1] == pytest.approx(u * (1 - np.exp(-0.05 / 0.7)), abs=1e-12)
+    assert lagging.outcome == "goal"
+
+
+def test_sim_log_with_the_compensation_replays_identically(room, tmp_path):
+    from lpmav import replay, simlog
+    world = sim.nominal_world(room)
+    options = sim.SimOptions(lag_s=1.3, response_time_s=1.3, t_max_s=20.0)
+    run = sim.simulate(room, world, (3.0, 6.0), options, record=True)
+    path = tmp_path / "lag.mcap"
+    simlog.record_sim(path, room, world, [run], options, ["lpmav", "sim"])
+    result = replay.check(replay.read(path))
+    assert result.steps == len(run.commands) and result.differing_steps == 0

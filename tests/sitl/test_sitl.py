@@ -58,6 +58,13 @@ ARRIVAL_M = {"ardupilot": 0.1, "px4": 0.2}
 #: ... and "goal reached" at most this long after first coming within 1 m (PX4's target; ArduPilot
 #: is held to it too).
 ARRIVAL_S = 20.0
+#: The SITL instance of each chain (ap4, ap5, px4-6, px4-7) and the base of the UDP ports of the
+#: relays and lpmav (base + 40 ...), from the environment when several people share a machine:
+#: LPMAV_SITL_INSTANCES=8,9,8,9 LPMAV_SITL_PORT_BASE=25000 (ArduPilot and PX4 instances of one
+#: number use disjoint ports).
+N_AP4, N_AP5, N_PX6, N_PX7 = (int(x) for x in
+                              os.environ.get("LPMAV_SITL_INSTANCES", "4,5,6,7").split(","))
+PORT = int(os.environ.get("LPMAV_SITL_PORT_BASE", "22000"))
 FLAVOR = {"ap-relay": "ardupilot", "ap-camera-noarm": "ardupilot", "ap-signing": "ardupilot",
           "px4-relay": "px4", "px4-camera-noarm": "px4"}
 TOOLS = REPO / "tools"
@@ -115,9 +122,9 @@ def _cutter(obs: Observer, relay: Any, min_travel_m: float = 2.0) -> Any:
 # --- the chains -----------------------------------------------------------------------------
 
 def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
-    relay_port, lpmav_port = 22040, 22041
-    start_ardupilot(procs, d / "sitl", 4, "--serial1", f"udpclient:127.0.0.1:{relay_port}")
-    obs = Observer("tcp:127.0.0.1:5800", "ardupilot")  # SERIAL0: the first client starts the clock
+    relay_port, lpmav_port = PORT + 40, PORT + 41
+    start_ardupilot(procs, d / "sitl", N_AP4, "--serial1", f"udpclient:127.0.0.1:{relay_port}")
+    obs = Observer(f"tcp:127.0.0.1:{5760 + 10 * N_AP4}", "ardupilot")  # SERIAL0: the first client starts the clock
     try:
         relay = _tool(procs, d, "lossy_relay", "--listen", f"127.0.0.1:{relay_port}", "--to",
                       f"127.0.0.1:{lpmav_port}", "--loss", "0.2", "--delay-ms", "50-60",
@@ -131,7 +138,7 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
 
         _landed(obs)
         origin = origin_for(obs, START)
-        camera = _tool(procs, d, "fix_sender", str(gains), "--position", "tcp:127.0.0.1:5803",
+        camera = _tool(procs, d, "fix_sender", str(gains), "--position", f"tcp:127.0.0.1:{5763 + 10 * N_AP4}",
                        "--to", f"udpout:127.0.0.1:{relay_port}",
                        f"--origin={origin[0]:.3f},{origin[1]:.3f}", "--noise", "0.02",
                        "--latency-ms", "40-60", "--seed", "4",
@@ -171,8 +178,8 @@ def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
 
     from lpmav.link import signing_timestamp
 
-    start_ardupilot(procs, d / "sitl", 5)
-    obs = Observer("tcp:127.0.0.1:5810", "ardupilot")
+    start_ardupilot(procs, d / "sitl", N_AP5)
+    obs = Observer(f"tcp:127.0.0.1:{5760 + 10 * N_AP5}", "ardupilot")
     attacker: Any = None
     try:
         key = bytes(range(1, 33))
@@ -186,7 +193,7 @@ def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
                                                     signing_timestamp()))
         obs.wait(lambda: obs.position() is not None, 120, "a position estimate")
         origin = origin_for(obs, START)
-        attacker = mavutil.mavlink_connection("tcp:127.0.0.1:5813", source_system=255,
+        attacker = mavutil.mavlink_connection(f"tcp:127.0.0.1:{5763 + 10 * N_AP5}", source_system=255,
                                               source_component=190)
         sent = {"unsigned": 0, "wrong key": 0}
         stop = threading.Event()
@@ -207,7 +214,7 @@ def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
 
         th = threading.Thread(target=attack, daemon=True)
         th.start()
-        fl = run_fly(procs, d, "ap-signing", obs, gains, "tcp:127.0.0.1:5812", origin,
+        fl = run_fly(procs, d, "ap-signing", obs, gains, f"tcp:127.0.0.1:{5762 + 10 * N_AP5}", origin,
                      "--signing-key", str(key_file), "--fixes", "pose", "--on-goal", "land")
         stop.set()
         th.join(timeout=2)
@@ -230,11 +237,11 @@ def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
 
 
 def chain_px4_6(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
-    lpmav_port = 22061
-    start_px4(procs, d / "sitl", 6)
-    obs = Observer("udpin:127.0.0.1:13286", "px4")  # the gimbal link: PX4 sends it first
+    lpmav_port = PORT + 61
+    start_px4(procs, d / "sitl", N_PX6)
+    obs = Observer(f"udpin:127.0.0.1:{13280 + N_PX6}", "px4")  # the gimbal link: PX4 sends it first
     try:
-        relay = _tool(procs, d, "lossy_relay", "--listen", "127.0.0.1:14546", "--to",
+        relay = _tool(procs, d, "lossy_relay", "--listen", f"127.0.0.1:{14540 + N_PX6}", "--to",
                       f"127.0.0.1:{lpmav_port}", "--loss", "0.2", "--delay-ms", "50-60",
                       "--cut-for", "0.6", "--seed", "6")
         obs.wait_settled(120)
@@ -249,17 +256,17 @@ def chain_px4_6(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
 
 
 def chain_px4_7(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
-    start_px4(procs, d / "sitl", 7)
+    start_px4(procs, d / "sitl", N_PX7)
     # the gimbal link through a tee: the observer and the camera both read it at 50 Hz (PX4's
     # other quiet link, the payload one, carries 4000 B/s: LOCAL_POSITION_NED at ~7 Hz)
-    tee = _tool(procs, d, "lossy_relay", "--listen", "127.0.0.1:13287", "--to", "127.0.0.1:22071",
-                "--also", "127.0.0.1:22072")
-    obs = Observer("udpin:127.0.0.1:22071", "px4")
+    tee = _tool(procs, d, "lossy_relay", "--listen", f"127.0.0.1:{13280 + N_PX7}", "--to",
+                f"127.0.0.1:{PORT + 71}", "--also", f"127.0.0.1:{PORT + 72}")
+    obs = Observer(f"udpin:127.0.0.1:{PORT + 71}", "px4")
     try:
         obs.wait_settled(120)
         origin = origin_for(obs, START)
-        camera = _tool(procs, d, "fix_sender", str(gains), "--position", "udpin:127.0.0.1:22072",
-                       "--to", "udpout:127.0.0.1:14547",
+        camera = _tool(procs, d, "fix_sender", str(gains), "--position", f"udpin:127.0.0.1:{PORT + 72}",
+                       "--to", f"udpout:127.0.0.1:{14540 + N_PX7}",
                        f"--origin={origin[0]:.3f},{origin[1]:.3f}", "--noise", "0.02",
                        "--latency-ms", "40-60", "--seed", "7")
         pilot: dict[str, float] = {}
@@ -284,7 +291,7 @@ def chain_px4_7(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
             elif armed:
                 fl.notes.setdefault("pilot_offboard_s", now - fl.t0)
 
-        fl = run_fly(procs, d, "px4-camera-noarm", obs, gains, "udp:127.0.0.1:14547", origin,
+        fl = run_fly(procs, d, "px4-camera-noarm", obs, gains, f"udp:127.0.0.1:{14540 + N_PX7}", origin,
                      "--no-arm", "--fix-source", "42:100", "--on-goal", "land", *PX4_FLY,
                      during=fly_pilot)
         fl.notes["fix_sender"] = _stop_tool(camera, d, "fix_sender")
