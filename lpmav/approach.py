@@ -101,6 +101,11 @@ class FinalApproach:
     def active(self) -> bool:
         return self.offset is not None
 
+    @property
+    def holding(self) -> bool:
+        """The reference is at the goal: the autopilot is holding a position target there."""
+        return self.offset == (0.0, 0.0)
+
     def step(self, cell: int | None, goal_fix: Vec2 | None, dt: float) -> ApproachSetpoint | None:
         """One tick: the current cell and the goal landmark's fresh fix (goal - vehicle), or None.
 

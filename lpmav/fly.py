@@ -92,6 +92,8 @@ PHASE_GAIN = 0.3
 FIX_WAIT_S = 0.0015
 #: The final approach's position target is smoothed over this time constant (s): fix noise.
 TARGET_SMOOTHING_S = 0.3
+#: "Goal reached" allows this many times --goal-speed while the approach holds at the goal.
+HOLD_SPEED_FACTOR = 2.0
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
 #: Requests of the setpoint-timeout parameter at connect (0.5 s apart) over a lossy link.
@@ -318,7 +320,8 @@ class Flight(Sequences):
                 self._event("failsafe", f"fixes back after {now - lost_since:.1f} s: resuming")
                 lost_since = None
             speed = math.hypot(*self._velocity_or_zero(now))
-            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None):
+            holding = target is not None and self.approach is not None and self.approach.holding
+            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None, holding=holding):
                 return "goal reached"
             self._show(cmd, ages, speed)
 
@@ -644,7 +647,10 @@ class _GoalWatch:
     ``hold_s`` of consecutive fixes within it would never end. The speed is judged from the
     fixes too (the mean of the window's second half against its first half): PX4 SIH's velocity
     estimate reads up to 0.8 m/s while its position estimate holds within 0.1 m, and a vehicle
-    that does move shows it in its fixes.
+    that does move shows it in its fixes. While the final approach holds a position target at
+    the goal (``holding``) the vehicle is not passing over it but wandering round it with the
+    autopilot's position hold (PX4 SIH: 0.2-0.4 m/s at times), so the speed allowed is
+    ``HOLD_SPEED_FACTOR`` times larger; the mean must still lie within the tolerance.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
     >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
@@ -652,6 +658,11 @@ class _GoalWatch:
     >>> w = _GoalWatch(1.0, 0.1, 0.15)  # passing over the goal at 0.3 m/s
     >>> any(w.update(t / 10, (0.3 - 0.03 * t, 0.0)) for t in range(21))
     False
+    >>> def drift(holding):  # wandering across the goal at 0.2 m/s
+    ...     w = _GoalWatch(1.0, 0.1, 0.15)
+    ...     return any(w.update(t / 10, (0.12 - 0.02 * t, 0.0), holding=holding) for t in range(13))
+    >>> drift(holding=False), drift(holding=True)
+    (False, True)
     """
 
     def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
@@ -659,8 +670,10 @@ class _GoalWatch:
         self.since: float | None = None
         self.window: deque[tuple[float, float, float]] = deque()
 
-    def update(self, now: float, goal_fix: tuple[float, float] | None) -> bool:
-        """One tick: the goal fix (None outside a goal cell or without fresh fixes)."""
+    def update(self, now: float, goal_fix: tuple[float, float] | None, *,
+               holding: bool = False) -> bool:
+        """One tick: the goal fix (None outside a goal cell or without fresh fixes); ``holding``:
+        the final approach holds a position target at the goal this tick."""
         if goal_fix is None:
             self.since = None
             self.window.clear()
@@ -682,7 +695,8 @@ class _GoalWatch:
         moved = math.hypot(sum(w[1] for w in second) / len(second) - sum(w[1] for w in first)
                            / half, sum(w[2] for w in second) / len(second)
                            - sum(w[2] for w in first) / half)
-        return span > 0 and moved / span < self.speed_m_s
+        limit = self.speed_m_s * (HOLD_SPEED_FACTOR if holding else 1.0)
+        return span > 0 and moved / span < limit
 
 
 class _LapCounter:
