@@ -371,9 +371,10 @@ class Flight(Sequences):
         if self.monitor.first_excess(check):
             assert check is not None
             self._event("monitor", f"cell {check.cell}: the landmarks are {check.residual_m:.2f} m "
-                        f"from the table's layout (best rigid fit of {check.landmarks}), beyond "
-                        f"its certified margin {check.margin_m:.2f} m: the certificate does not "
-                        "cover this world", "warning")
+                        f"from the table's layout (best rigid fit of {check.landmarks}, averaged "
+                        f"over {check.ticks} ticks), beyond its certified margin "
+                        f"{check.margin_m:.2f} m + {check.noise_m:.2f} m for fix noise: the "
+                        "certificate does not cover this world", "warning")
         return check
 
     def _stalled(self, text: str, now: float) -> float | None:
@@ -610,7 +611,8 @@ class Flight(Sequences):
         self.rec.control(t, fixes, velocity if give_v else None, cmd, sent,
                          target=target)
         if check is not None:
-            self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks)
+            self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks,
+                             noise_m=check.noise_m)
 
     def _record_state(self, now: float) -> None:
         if self.rec is None or self.tm.position_ned is None:

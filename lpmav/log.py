@@ -297,10 +297,13 @@ def _lpmav_schemas() -> dict[str, dict[str, Any]]:
         "lpmav.Monitor": _obj("lpmav.Monitor", {
             "timestamp": stamp, "run": run, "cell": {"type": "integer", "minimum": 0},
             "residual_m": _num("largest landmark distance after the best rigid fit of the "
-                               "table's layout to the fixes"),
+                               "table's layout to the fixes, averaged over the last ticks"),
             "margin_m": {"type": ["number", "null"],
                          "description": "the cell's certified margins.wall_m"},
-            "landmarks": {"type": "integer", "minimum": 0}},
+            "landmarks": {"type": "integer", "minimum": 0},
+            "noise_m": _num("the allowance for fix noise left in the averaged residual; a "
+                            "cell warns beyond margin_m + noise_m")},
+            required=("timestamp", "run", "cell", "residual_m", "margin_m", "landmarks"),
             description="the certificate monitor, every step with landmark fixes"),
     }
 
@@ -685,11 +688,11 @@ class Recorder:
             self._event(t_ns, "status", cmd.status, level, run)
 
     def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
-                landmarks: int, *, run: int = 0) -> None:
+                landmarks: int, *, run: int = 0, noise_m: float = 0.0) -> None:
         """The certificate monitor's check of one step (lpmav.monitor)."""
         self._write(TOPIC_MONITOR, t_ns, {"timestamp": stamp(t_ns), "run": run, "cell": cell,
                                           "residual_m": residual_m, "margin_m": margin_m,
-                                          "landmarks": landmarks})
+                                          "landmarks": landmarks, "noise_m": noise_m})
 
     def _cell_changed(self, t_ns: int, run: int, cmd: Command) -> None:
         before = self._cell.get(run, _UNSET)

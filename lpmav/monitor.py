@@ -9,11 +9,22 @@ landmark positions onto the observed vectors, and the residual is the largest di
 between a fitted and an observed landmark. A world that is the table's, moved or turned as a
 whole, has residual ~0 (plus fix noise); a deformed one has the size of its deformation, up to
 how much of it a rigid motion explains. The residual is compared with the cell's ``wall_m``.
+
+Fix noise. A single tick's residual holds the fixes' noise too: with 2 cm camera noise 0.01-0.05 m,
+which is more than the certified margin of many cells (``wall_m`` is often 0). The deformation's
+part of each landmark's residual *vector* does not change as the vehicle moves through the cell
+(the fit removes the vehicle's position), the noise's part does. So the monitor averages each
+landmark's residual vector over the last ``WINDOW`` ticks in the cell, and the residual it reports
+is the largest averaged one; the noise left in that average is estimated from the same ticks
+(the scatter of the vectors about their mean, ``sigma``) and allowed for: a cell warns when, over
+at least ``MIN_TICKS`` ticks, the averaged residual exceeds ``margin + NOISE_K * sigma / sqrt(n)``.
+A world the table's shape flies silent at any fix noise; a deformation shows its own size.
 Pure: numbers in, numbers out.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -21,19 +32,30 @@ from .gains import GainTable
 
 Vec2 = tuple[float, float]
 
+#: Ticks in a cell whose residual vectors are averaged (1 s at 20 Hz).
+WINDOW = 20
+#: A cell warns only after this many ticks in it (a full window: the noise estimate needs them).
+MIN_TICKS = 20
+#: The noise allowance: NOISE_K standard errors of the averaged residual (a 2-D mean exceeds k
+#: of them with probability exp(-k^2 / 2): 4e-6 per landmark and check for 5).
+NOISE_K = 5.0
+
 
 @dataclass(frozen=True, slots=True)
 class Check:
     """One tick's verdict for the current cell."""
 
     cell: int
-    residual_m: float  # largest landmark distance after the best rigid fit
+    residual_m: float  # largest landmark residual (best rigid fit), averaged over the window
     margin_m: float | None  # the cell's certified wall margin (None: not certified)
     landmarks: int  # how many of the cell's landmarks were seen
+    noise_m: float = 0.0  # the fix noise left in the averaged residual (NOISE_K standard errors)
+    ticks: int = MIN_TICKS  # ticks averaged
 
     @property
     def exceeded(self) -> bool:
-        return self.margin_m is not None and self.residual_m > self.margin_m
+        return (self.margin_m is not None and self.ticks >= MIN_TICKS
+                and self.residual_m > self.margin_m + self.noise_m)
 
 
 def rigid_residual(model: list[Vec2], observed: list[Vec2]) -> float:
@@ -45,9 +67,14 @@ def rigid_residual(model: list[Vec2], observed: list[Vec2]) -> float:
     >>> round(rigid_residual([(0, 0), (2, 0)], [(0, 0), (3, 0)]), 3)
     0.5
     """
+    return max((math.hypot(*r) for r in rigid_residuals(model, observed)), default=0.0)
+
+
+def rigid_residuals(model: list[Vec2], observed: list[Vec2]) -> list[Vec2]:
+    """Each observed point minus the best rigid motion of its model point (see rigid_residual)."""
     n = len(model)
     if n < 2:
-        return 0.0
+        return [(0.0, 0.0)] * n
     mx = sum(p[0] for p in model) / n
     my = sum(p[1] for p in model) / n
     ox = sum(p[0] for p in observed) / n
@@ -60,12 +87,11 @@ def rigid_residual(model: list[Vec2], observed: list[Vec2]) -> float:
         sxy += ax * by - ay * bx
     theta = math.atan2(sxy, sxx)
     c, s = math.cos(theta), math.sin(theta)
-    worst = 0.0
+    out = []
     for (px, py), (qx, qy) in zip(model, observed):
         ax, ay = px - mx, py - my
-        fx, fy = c * ax - s * ay + ox, s * ax + c * ay + oy
-        worst = max(worst, math.hypot(fx - qx, fy - qy))
-    return worst
+        out.append((qx - (c * ax - s * ay + ox), qy - (s * ax + c * ay + oy)))
+    return out
 
 
 class CertificateMonitor:
@@ -76,6 +102,9 @@ class CertificateMonitor:
         self.cells = {c.id: (c.landmark_ids, c.margins.wall_m if c.margins is not None else None)
                       for c in table.cells}
         self.warned: set[int] = set()
+        self._cell: int | None = None
+        self._seen: tuple[int, ...] = ()
+        self._window: deque[list[Vec2]] = deque(maxlen=WINDOW)
 
     def check(self, cell: int | None, fixes: Mapping[int, Vec2]) -> Check | None:
         """The residual in the current cell from this tick's fixes (None: lost, or fewer than
@@ -86,8 +115,21 @@ class CertificateMonitor:
         seen = [i for i in ids if i in fixes]
         if len(seen) < 3:
             return None
-        residual = rigid_residual([self.landmarks[i] for i in seen], [fixes[i] for i in seen])
-        return Check(cell, residual, margin, len(seen))
+        vectors = rigid_residuals([self.landmarks[i] for i in seen], [fixes[i] for i in seen])
+        if cell != self._cell or tuple(seen) != self._seen:  # a new cell or other landmarks
+            self._cell, self._seen = cell, tuple(seen)
+            self._window.clear()
+        self._window.append(vectors)
+        n = len(self._window)
+        worst, spread = 0.0, 0.0
+        for j in range(len(seen)):
+            mx = sum(v[j][0] for v in self._window) / n
+            my = sum(v[j][1] for v in self._window) / n
+            worst = max(worst, math.hypot(mx, my))
+            spread += sum((v[j][0] - mx) ** 2 + (v[j][1] - my) ** 2 for v in self._window)
+        # per-axis standard deviation of one tick's residual, then the standard error of the mean
+        sigma = math.sqrt(spread / (2 * len(seen) * (n - 1))) if n > 1 else 0.0
+        return Check(cell, worst, margin, len(seen), NOISE_K * sigma / math.sqrt(n), n)
 
     def first_excess(self, check: Check | None) -> bool:
         """Whether this check is the first of its cell over the margin (then warn)."""

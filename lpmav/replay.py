@@ -110,7 +110,7 @@ class Flight:
     truncated: bool
     problem: str | None  # why the scan stopped before the end of a finished file
     size_bytes: int
-    #: the certificate monitor's checks: (t_ns, cell, residual m, margin m or None)
+    #: the certificate monitor's checks: (t_ns, cell, residual m, margin + noise allowance m or None)
     monitor: tuple[tuple[int, int, float, float | None], ...] = ()
 
     def meta(self, key: str, default: str | None = None) -> str | None:
@@ -229,9 +229,9 @@ def _event(c: _Collector, t: int, d: dict[str, Any]) -> None:
 
 
 def _monitor(c: _Collector, t: int, d: dict[str, Any]) -> None:
-    margin = d["margin_m"]
+    margin = d["margin_m"]  # the threshold: the margin plus the fix-noise allowance (if logged)
     c.monitor.append((t, int(d["cell"]), float(d["residual_m"]),
-                      None if margin is None else float(margin)))
+                      None if margin is None else float(margin) + float(d.get("noise_m", 0.0))))
 
 
 _DECODERS: dict[str, Callable[[_Collector, int, dict[str, Any]], None]] = {
@@ -434,7 +434,7 @@ def monitor_line(checks: Sequence[tuple[int, int, float, float | None]]) -> str 
             over[cell] = max(over.get(cell, 0.0), residual)
     worst = max(checks, key=lambda c: c[2])
     head = (f"certificate monitor: {len(checks)} checks, worst residual {worst[2]:.3f} m in cell "
-            f"{worst[1]} (margin {_s(worst[3], ' m', '.3f')})")
+            f"{worst[1]} (margin + noise allowance {_s(worst[3], ' m', '.3f')})")
     if not over:
         return head + "; within every cell's margin"
     return head + "; beyond the margin in " + ", ".join(

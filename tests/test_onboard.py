@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from lpmav import mission, plan
+from lpmav import cli, gains, mission, plan
 from lpmav.approach import FinalApproach, approach_radius, wall_distance
-from lpmav.monitor import CertificateMonitor, rigid_residual
+from lpmav.monitor import MIN_TICKS, CertificateMonitor, rigid_residual
 from lpmav.watchdog import FACTOR, FLOOR_S, GOAL_REGION, StallWatch
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -199,12 +200,72 @@ def test_monitor_against_the_shipped_worlds(building, world, warned):
         cx = sum(positions[i][0] for i in ids) / len(ids)
         cy = sum(positions[i][1] for i in ids) / len(ids)
         fixes = {i: (positions[i][0] - cx, positions[i][1] - cy) for i in c.landmark_ids}
-        check = mon.check(c.id, fixes)
-        assert check is not None and check.landmarks == len(c.landmark_ids)
-        if mon.first_excess(check):
-            exceeded.append(c.id)
+        for _ in range(MIN_TICKS):  # a second in the cell
+            check = mon.check(c.id, fixes)
+            assert check is not None and check.landmarks == len(c.landmark_ids)
+            if mon.first_excess(check):
+                exceeded.append(c.id)
         assert not mon.first_excess(check)  # once per cell
     assert exceeded == warned
+
+
+def _fly_through(mon, cells, positions, rng, noise):
+    """Each cell crossed in 2 s (40 ticks) past its centre, with noisy fixes; the cells warned."""
+    exceeded, raw = [], []
+    for cid, ids in cells:
+        cx = sum(positions[i][0] for i in ids) / len(ids)
+        cy = sum(positions[i][1] for i in ids) / len(ids)
+        for k in range(40):
+            px, py = cx + 0.02 * (k - 20), cy + 0.01 * (k - 20)
+            fixes = {i: (positions[i][0] - px + rng.normal(0, noise),
+                         positions[i][1] - py + rng.normal(0, noise)) for i in ids}
+            check = mon.check(cid, fixes)
+            raw.append(rigid_residual([mon.landmarks[i] for i in ids], list(fixes.values()))
+                       - (check.margin_m or 0.0))
+            if mon.first_excess(check):
+                exceeded.append(cid)
+    return exceeded, max(raw)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.02, 0.05])
+def test_monitor_far_world_warns_in_the_same_cells_with_fix_noise(building, noise):
+    w = mission.load(MISSIONS / "building.far.yaml")
+    positions, _ = mission.landmarks(w.cells)
+    cells = [(c.id, c.landmark_ids) for c in building.cells]
+    exceeded, _ = _fly_through(CertificateMonitor(building), cells, positions,
+                               np.random.default_rng(3), noise)
+    assert exceeded == [1, 4, 7, 13, 16]
+
+
+@pytest.fixture(scope="module")
+def sitl_room(tmp_path_factory):
+    path = tmp_path_factory.mktemp("room") / "room.gains.json"
+    assert cli.main(["plan", str(Path(__file__).parent / "sitl" / "room.yaml"), "-o", str(path),
+                     "-q"]) == 0
+    return gains.load(path)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_monitor_is_silent_on_camera_noise_and_warns_on_a_larger_pillar(sitl_room, seed):
+    """The SITL room: many cells have a certified margin of 0 m, so single ticks' residuals at
+    2 cm camera noise exceed it; the monitor stays silent in the nominal room and still warns
+    when the pillar is 0.1 m larger on every side (tests/sitl's deformed world)."""
+    rng = np.random.default_rng(seed)
+    table = sitl_room
+    cells = [(c.id, c.landmark_ids) for c in table.cells]
+    nominal = dict(enumerate(table.landmarks))
+    exceeded, raw = _fly_through(CertificateMonitor(table), cells, nominal, rng, 0.02)
+    assert exceeded == [] and raw > 0  # the single ticks alone would have warned
+
+    def grow(p):
+        x, y = p
+        on = 6.5 <= x <= 7.5 and 4.5 <= y <= 7.5
+        return ((x - 0.1 if x == 6.5 else x + 0.1 if x == 7.5 else x) if on else x,
+                (y - 0.1 if y == 4.5 else y + 0.1 if y == 7.5 else y) if on else y)
+    deformed = {i: grow(p) for i, p in nominal.items()}
+    touched = [cid for cid, ids in cells if any(deformed[i] != nominal[i] for i in ids)]
+    exceeded, _ = _fly_through(CertificateMonitor(table), cells, deformed, rng, 0.02)
+    assert exceeded and set(exceeded) <= set(touched)
 
 
 # --- what a new user hit in `lpmav fly` (issue 15, item 6) ----------------------------------
