@@ -299,3 +299,37 @@ def test_fly_help_names_the_default_log(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "lpmav-YYYYMMDD-HHMMSS.mcap" in text
     assert log.default_path(0).name == "lpmav-19700101-000000.mcap"
+
+
+def test_streams_not_heard_are_asked_for_again_until_they_come(building):
+    """A SET_MESSAGE_INTERVAL lost through a lossy relay: every STREAM_RETRY_S the loop asks
+    again for each stream it has not heard for that long, and stops once the stream arrives."""
+    from types import SimpleNamespace
+
+    from lpmav import fly
+
+    asked: list[tuple[float, int]] = []
+    now = [0.0]
+
+    class Link:
+        mav = SimpleNamespace(srcSystem=255, srcComponent=190)
+        on_reject = None
+        url = "fake"
+
+        def set_message_interval(self, msg_id, hz):
+            asked.append((now[0], msg_id))
+
+    f = fly.Flight(building, Link(), clock=lambda: now[0], say=lambda *_: None)
+    f._streams = {"LOCAL_POSITION_NED": (32, 20.0), "ATTITUDE": (30, 20.0)}
+    f._request_streams(0.0, everything=True)
+    for k in range(1, 41):  # 4 s at 10 Hz; ATTITUDE comes all the time, the position never
+        now[0] = k / 10
+        f.tm.seen_t["ATTITUDE"] = now[0]
+        if now[0] - f._streams_asked >= fly.STREAM_RETRY_S:
+            f._request_streams(now[0])
+    position = [t for t, m in asked if m == 32]
+    assert position == pytest.approx([0.0, 2.0, 4.0])
+    assert [t for t, m in asked if m == 30] == [0.0]
+    f.tm.seen_t["LOCAL_POSITION_NED"] = now[0] = 5.0
+    f._request_streams(6.0)
+    assert len([t for t, m in asked if m == 32]) == 3  # heard 1 s ago: not asked again
