@@ -73,7 +73,10 @@ CMD = {"guided_ap": (1.0, 4.0), "althold_ap": (1.0, 2.0), "land_ap": (1.0, 9.0),
        "offboard_px4": (1.0, 6.0), "land_px4": (1.0, 4.0, 6.0)}
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_TAKEOFF = 176, 400, 22
 #: As the README says to fly PX4 SIH, whose own position hold wanders 0.2-0.5 m.
-PX4_FLY = ("--goal-tolerance", "0.2")
+#: Both with the lag compensation for their measured velocity response (README, "Known limits":
+#: ArduCopter tau 0.73-0.77 s, PX4 SIH 1.1-1.5 s).
+PX4_FLY = ("--goal-tolerance", "0.2", "--response-time", "1.2")
+AP_FLY = ("--response-time", "0.7")
 
 
 def _tool(procs: Procs, d: Path, name: str, *args: str) -> Any:
@@ -132,7 +135,8 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
         obs.wait(lambda: obs.position() is not None, 120, "a position estimate")
         origin = origin_for(obs, START)
         fl = run_fly(procs, d, "ap-relay", obs, gains, f"udp:127.0.0.1:{lpmav_port}", origin,
-                     "--fixes", "pose", "--on-goal", "land", during=_cutter(obs, relay))
+                     "--fixes", "pose", "--on-goal", "land", *AP_FLY,
+                     during=_cutter(obs, relay))
         fl.notes["relay"] = _stop_tool(relay, d, "lossy_relay")
         flights.put("ap-relay", fl)
 
@@ -164,7 +168,7 @@ def chain_ap4(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
                 fl.notes["pilot_takeoff_s"] = pilot["takeoff"]
 
         fl = run_fly(procs, d, "ap-camera-noarm", obs, gains, f"udp:127.0.0.1:{relay_port}",
-                     origin, "--no-arm", "--fix-source", "42:100", "--on-goal", "land",
+                     origin, "--no-arm", "--fix-source", "42:100", "--on-goal", "land", *AP_FLY,
                      during=fly_pilot)
         fl.notes["fix_sender"] = _stop_tool(camera, d, "fix_sender")
         fl.notes["world"] = str(gains.parent / DEFORMED)
@@ -215,7 +219,8 @@ def chain_ap5(procs: Procs, d: Path, gains: Path, flights: Flights) -> None:
         th = threading.Thread(target=attack, daemon=True)
         th.start()
         fl = run_fly(procs, d, "ap-signing", obs, gains, f"tcp:127.0.0.1:{5762 + 10 * N_AP5}", origin,
-                     "--signing-key", str(key_file), "--fixes", "pose", "--on-goal", "land")
+                     "--signing-key", str(key_file), "--fixes", "pose", "--on-goal", "land",
+                     *AP_FLY)
         stop.set()
         th.join(timeout=2)
         fl.notes["attacks"] = dict(sent)
