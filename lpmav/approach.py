@@ -44,8 +44,10 @@ SPEED_M_S = 0.5
 RATE_PER_S = 0.6
 #: The reference waits while the vehicle is farther than this from it (m).
 LAG_M = 0.3
-#: The reference is at the goal once this close (m).
-ARRIVED_M = 0.01
+#: The reference is at the goal once this close (m), also while it waits for the vehicle: its
+#: exponential tail, with a PX4 SIH wandering 0.4 m off it, crept at 0.1 m for 15 s before the
+#: trim (which starts at the goal) could begin; a step this small stays well inside the disc.
+ARRIVED_M = 0.15
 #: The approach ends when the vehicle is farther than EXIT_FACTOR * radius from the goal.
 EXIT_FACTOR = 1.3
 #: Once the reference is at the goal, the target is trimmed by this integral gain (1/s) on the
@@ -129,7 +131,7 @@ class FinalApproach:
         catch_up = max(0.0, r - distance)
         speed = 0.0 if distance > r + LAG_M or r == 0 else min(self.speed_m_s, RATE_PER_S * r)
         step = min(r, max(catch_up, speed * dt))
-        if r - step < ARRIVED_M and speed > 0:  # the exponential tail: the reference is there
+        if r - step < ARRIVED_M:  # the exponential tail: the reference is there
             step = r
         # the feed-forward is the reference's own motion (at most speed_m_s), never the jump
         # that catches it up with a vehicle ahead of it: that would feed the vehicle's speed back

@@ -128,7 +128,8 @@ class Recorder(Protocol):
                 sent: tuple[float, float, float] | None, /, *,
                 target: tuple[float, float, float] | None = None) -> None: ...
     def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
-                landmarks: int, /, *, noise_m: float = 0.0) -> None: ...
+                landmarks: int, /, *, noise_m: float = 0.0,
+                ticks: int | None = None) -> None: ...
     def state(self, t_ns: int, position_enu: Sequence[float], velocity_enu: Sequence[float],
               attitude_rpy: Sequence[float], mode: str, armed: bool, /) -> None: ...
     def event(self, t_ns: int, kind: str, text: str,
@@ -612,7 +613,7 @@ class Flight(Sequences):
                          target=target)
         if check is not None:
             self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks,
-                             noise_m=check.noise_m)
+                             noise_m=check.noise_m, ticks=check.ticks)
 
     def _record_state(self, now: float) -> None:
         if self.rec is None or self.tm.position_ned is None:

@@ -302,7 +302,9 @@ def _lpmav_schemas() -> dict[str, dict[str, Any]]:
                          "description": "the cell's certified margins.wall_m"},
             "landmarks": {"type": "integer", "minimum": 0},
             "noise_m": _num("the allowance for fix noise left in the averaged residual; a "
-                            "cell warns beyond margin_m + noise_m")},
+                            "cell warns beyond margin_m + noise_m"),
+            "ticks": {"type": "integer", "minimum": 0,
+                      "description": "ticks averaged; the monitor judges only full windows"}},
             required=("timestamp", "run", "cell", "residual_m", "margin_m", "landmarks"),
             description="the certificate monitor, every step with landmark fixes"),
     }
@@ -688,11 +690,13 @@ class Recorder:
             self._event(t_ns, "status", cmd.status, level, run)
 
     def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
-                landmarks: int, *, run: int = 0, noise_m: float = 0.0) -> None:
+                landmarks: int, *, run: int = 0, noise_m: float = 0.0,
+                ticks: int | None = None) -> None:
         """The certificate monitor's check of one step (lpmav.monitor)."""
         self._write(TOPIC_MONITOR, t_ns, {"timestamp": stamp(t_ns), "run": run, "cell": cell,
                                           "residual_m": residual_m, "margin_m": margin_m,
-                                          "landmarks": landmarks, "noise_m": noise_m})
+                                          "landmarks": landmarks, "noise_m": noise_m,
+                                          **({} if ticks is None else {"ticks": ticks})})
 
     def _cell_changed(self, t_ns: int, run: int, cmd: Command) -> None:
         before = self._cell.get(run, _UNSET)

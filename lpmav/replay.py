@@ -31,6 +31,7 @@ from . import log as L
 from .control import Command, Controller
 from .errors import GainsError, LogError
 from .gains import GainTable, from_dict
+from .monitor import MIN_TICKS
 
 Progress = Callable[[int, int], None]
 Fix = tuple[float, float]
@@ -229,6 +230,8 @@ def _event(c: _Collector, t: int, d: dict[str, Any]) -> None:
 
 
 def _monitor(c: _Collector, t: int, d: dict[str, Any]) -> None:
+    if int(d.get("ticks", MIN_TICKS)) < MIN_TICKS:
+        return  # the monitor's window was not full yet: it judged nothing
     margin = d["margin_m"]  # the threshold: the margin plus the fix-noise allowance (if logged)
     c.monitor.append((t, int(d["cell"]), float(d["residual_m"]),
                       None if margin is None else float(margin) + float(d.get("noise_m", 0.0))))
