@@ -429,6 +429,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from . import gains, mission, sim
 
     table = gains.load(args.gains)
+    if table.order != 1 and (args.lag > 0 or args.response_time > 0):
+        _error(f"{args.gains}: order {table.order} table: --lag and --response-time apply to "
+               "order 1 (velocity-commanded) tables only")
+        return 2
     world = (sim.deformed_world(table, mission.load(args.world)) if args.world
              else sim.nominal_world(table))
     starts = sim.default_starts(world, table.params.clearance, args.starts, args.seed)
@@ -473,6 +477,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     check_url(args.link)
     table = _load_gains(args.gains)
+    if table.order != 1 and args.response_time > 0:
+        _error(f"{args.gains}: order {table.order} table: --response-time applies to order 1 "
+               "(velocity-commanded) tables only")
+        return 2
     key = read_signing_key(args.signing_key) if args.signing_key is not None else None
     if key is not None and key_file_exposed(args.signing_key):
         print(f"warning: --signing-key {args.signing_key}: other users may read it; chmod 600 it",

@@ -154,3 +154,9 @@ def test_sim_log_with_the_compensation_replays_identically(room, tmp_path):
     simlog.record_sim(path, room, world, [run], options, ["lpmav", "sim"])
     result = replay.check(replay.read(path))
     assert result.steps == len(run.commands) and result.differing_steps == 0
+
+
+def test_lag_on_an_order_2_table_is_a_clear_error(tables, capsys):
+    assert cli.main(["sim", str(tables["patrol"]), "--lag", "0.7"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "order 1" in err[0]
