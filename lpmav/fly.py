@@ -662,7 +662,8 @@ class _GoalWatch:
     that does move shows it in its fixes. While the final approach holds a position target at
     the goal (``holding``) the vehicle is not passing over it but wandering round it with the
     autopilot's position hold (PX4 SIH: 0.2-0.4 m/s at times), so the speed allowed is
-    ``HOLD_SPEED_FACTOR`` times larger; the mean must still lie within the tolerance.
+    ``HOLD_SPEED_FACTOR`` times larger, and the mean distance (not only the mean fix) must lie
+    within the tolerance.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
     >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
@@ -697,7 +698,11 @@ class _GoalWatch:
         n = len(self.window)
         east = sum(w[1] for w in self.window) / n
         north = sum(w[2] for w in self.window) / n
-        if now - self.since < self.hold_s or math.hypot(east, north) > self.tolerance_m:
+        # holding (more speed allowed): the mean *distance* too, so a vehicle swinging across
+        # the goal is not taken for one held at it
+        near = math.hypot(east, north) if not holding else \
+            sum(math.hypot(w[1], w[2]) for w in self.window) / n
+        if now - self.since < self.hold_s or near > self.tolerance_m:
             return False
         half = n // 2
         first, second = list(self.window)[:half], list(self.window)[half:]
