@@ -228,6 +228,12 @@ def _sim_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     sp.add_argument("--t-max", type=_positive, default=300.0, metavar="S",
                     help="simulated seconds allowed per start (default 300)")
     sp.add_argument("--seed", type=int, default=0, help="seed of starts and noise (default 0)")
+    sp.add_argument("--lag", type=_nonnegative, default=0.0, metavar="S",
+                    help="order 1: the vehicle follows the command with a first-order lag of "
+                    "this time constant, as real autopilots do (default 0: an ideal vehicle)")
+    sp.add_argument("--response-time", type=_nonnegative, default=0.0, metavar="S",
+                    help="the controller's lag compensation, as 'lpmav fly --response-time' "
+                    "(default 0: off)")
     sp.add_argument("--plot", type=Path, metavar="PNG", help="draw the trajectories")
     sp.add_argument("--log", type=Path, metavar="OUT.mcap",
                     help="record every run (MCAP, for lpmav replay and Foxglove)")
@@ -313,6 +319,10 @@ def _fly_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
                     help="'goal reached' once the goal, averaged over 1 s, is this close and the "
                     "vehicle still (default 0.1 m); PX4 SIH, whose position hold wanders 0.2-0.5 "
                     "m with its estimator, needs 0.2")
+    sp.add_argument("--response-time", type=_nonnegative, default=0.0, metavar="S",
+                    help="order 1: the autopilot's velocity time constant; the command gets a "
+                    "lag compensation from the velocity estimate (README 'Known limits'; "
+                    "measured: ArduCopter 0.7, PX4 1.1-1.5; default 0: off)")
     sp.add_argument("--no-approach", action="store_true",
                     help="no final approach: the certified field alone flies to the goal "
                     "(default: a position target at the goal within ~1.5 m of it)")
@@ -778,13 +788,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from .sim import closedloop as sim
 
     table = gains.load(args.gains)
+    if table.order != 1 and (args.lag > 0 or args.response_time > 0):
+        _error(f"{args.gains}: order {table.order} table: --lag and --response-time apply to "
+               "order 1 (velocity-commanded) tables only")
+        return 2
     world = (sim.deformed_world(table, mapcheck.load(args.world)) if args.world
              else sim.nominal_world(table))
     clearance = table.params.clearance
     starts = sim.default_starts(world, clearance, args.starts, args.seed)
     banded = set(sim.in_band(world, clearance, starts))
     options = sim.SimOptions(period_s=1.0 / args.rate, t_max_s=args.t_max, noise_m=args.noise,
-                             seed=args.seed)
+                             seed=args.seed, lag_s=args.lag,
+                             response_time_s=args.response_time)
     what = "reached the goal" if world.goal is not None else "completed a lap"
     if not args.quiet:
         why = ""
@@ -842,6 +857,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     check_url(args.link)
     table = _load_gains(args.gains)
+    if table.order != 1 and args.response_time > 0:
+        _error(f"{args.gains}: order {table.order} table: --response-time applies to order 1 "
+               "(velocity-commanded) tables only")
+        return 2
     key = read_signing_key(args.signing_key) if args.signing_key is not None else None
     if key is not None and key_file_exposed(args.signing_key):
         print(f"warning: --signing-key {args.signing_key}: other users may read it; chmod 600 it",
@@ -854,7 +873,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
                          arm_timeout_s=args.arm_timeout, lost_abort_s=args.lost_timeout,
                          link_timeout_s=args.link_timeout, on_stall=args.on_stall,
                          stall_patience_s=args.stall_patience, approach=not args.no_approach,
-                         goal_tolerance_m=args.goal_tolerance)
+                         goal_tolerance_m=args.goal_tolerance,
+                         response_time_s=args.response_time)
     recorder = None
     log_path = None
     if not args.no_log:
@@ -868,7 +888,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
             metadata={**flight_log.flight_metadata(link=args.link, autopilot="detected at connect",
                                                    argv=["lpmav", *sys.argv[1:]],
                                                    start_ns=start_ns),
-                      "fix_timeout_s": f"{args.fix_timeout:g}"},
+                      "fix_timeout_s": f"{args.fix_timeout:g}",
+                      "response_time_s": repr(float(args.response_time))},
             gains_json=args.gains.read_bytes())
     tty = sys.stdout.isatty()
     status = _StatusLine() if tty else None

@@ -32,6 +32,7 @@ from ..onboard.control import Command, Controller
 from ..errors import GainsError, LogError
 from ..gains import GainTable, from_dict
 from ..polygon import Point
+from ..onboard.monitor import MIN_TICKS
 
 Progress = Callable[[int, int], None]
 Fix = tuple[float, float]
@@ -111,7 +112,7 @@ class FlightLog:
     truncated: bool
     problem: str | None  # why the scan stopped before the end of a finished file
     size_bytes: int
-    #: the certificate monitor's checks: (t_ns, cell, residual m, margin m or None)
+    #: the certificate monitor's checks: (t_ns, cell, residual m, margin + noise allowance m or None)
     monitor: tuple[tuple[int, int, float, float | None], ...] = ()
 
     def meta(self, key: str, default: str | None = None) -> str | None:
@@ -232,9 +233,11 @@ def _event(c: _Collector, t: int, d: dict[str, Any]) -> None:
 
 
 def _monitor(c: _Collector, t: int, d: dict[str, Any]) -> None:
-    margin = d["margin_m"]
+    if int(d.get("ticks", MIN_TICKS)) < MIN_TICKS:
+        return  # the monitor's window was not full yet: it judged nothing
+    margin = d["margin_m"]  # the threshold: the margin plus the fix-noise allowance (if logged)
     c.monitor.append((t, int(d["cell"]), float(d["residual_m"]),
-                      None if margin is None else float(margin)))
+                      None if margin is None else float(margin) + float(d.get("noise_m", 0.0))))
 
 
 _DECODERS: dict[str, Callable[[_Collector, int, dict[str, Any]], None]] = {
@@ -437,7 +440,7 @@ def monitor_line(checks: Sequence[tuple[int, int, float, float | None]]) -> str 
             over[cell] = max(over.get(cell, 0.0), residual)
     worst = max(checks, key=lambda c: c[2])
     head = (f"certificate monitor: {len(checks)} checks, worst residual {worst[2]:.3f} m in cell "
-            f"{worst[1]} (margin {_s(worst[3], ' m', '.3f')})")
+            f"{worst[1]} (margin + noise allowance {_s(worst[3], ' m', '.3f')})")
     if not over:
         return head + "; within every cell's margin"
     return head + "; beyond the margin in " + ", ".join(
@@ -638,7 +641,8 @@ def check(flight: FlightLog) -> CheckResult:
     if table is None:
         raise LogError(flight.source, "no gain table stored in the log (gains.json): cannot check")
     params = {k: float(flight.meta(k) or d) for k, d in
-              (("period_s", 0.05), ("hysteresis_m", 0.1), ("goal_tolerance_m", 0.1))}
+              (("period_s", 0.05), ("hysteresis_m", 0.1), ("goal_tolerance_m", 0.1),
+                                     ("response_time_s", 0.0))}
     controllers: dict[int, Controller] = {}
     first_t: dict[int, int] = {}
     steps = differing = 0
@@ -648,7 +652,8 @@ def check(flight: FlightLog) -> CheckResult:
         if ctl is None:
             ctl = controllers[rec.run] = Controller(table, params["period_s"],
                                                     hysteresis_m=params["hysteresis_m"],
-                                                    goal_tolerance_m=params["goal_tolerance_m"])
+                                                    goal_tolerance_m=params["goal_tolerance_m"],
+                                                    response_time_s=params["response_time_s"])
             first_t[rec.run] = rec.t_ns
         if rec.reset:
             ctl.reset()

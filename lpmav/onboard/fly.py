@@ -78,6 +78,7 @@ class FlyOptions:
     approach: bool = True  # the final approach near the goal (lpmav.onboard.approach)
     on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.onboard.watchdog
     stall_patience_s: float = 10.0  # hold after a stall this long, then abort
+    response_time_s: float = 0.0  # order 1: the lag compensation (lpmav.onboard.control)
 
 
 #: The loop's phase lock: ticks drift toward PHASE_LAG_S after the newest fix's arrival, by at
@@ -92,6 +93,8 @@ PHASE_GAIN = 0.3
 FIX_WAIT_S = 0.0015
 #: The final approach's position target is smoothed over this time constant (s): fix noise.
 TARGET_SMOOTHING_S = 0.3
+#: "Goal reached" allows this many times --goal-speed while the approach holds at the goal.
+HOLD_SPEED_FACTOR = 2.0
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
 #: Requests of the setpoint-timeout parameter at connect (0.5 s apart) over a lossy link.
@@ -126,7 +129,8 @@ class Recorder(Protocol):
                 sent: tuple[float, float, float] | None, /, *,
                 target: tuple[float, float, float] | None = None) -> None: ...
     def monitor(self, t_ns: int, cell: int, residual_m: float, margin_m: float | None,
-                landmarks: int, /) -> None: ...
+                landmarks: int, /, *, noise_m: float = 0.0,
+                ticks: int | None = None) -> None: ...
     def state(self, t_ns: int, position_enu: Sequence[float], velocity_enu: Sequence[float],
               attitude_rpy: Sequence[float], mode: str, armed: bool, /) -> None: ...
     def event(self, t_ns: int, kind: str, text: str,
@@ -145,7 +149,7 @@ class Flight(Sequences):
         self.table, self.link, self.o = table, link, options
         self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
         self.period_s = 1.0 / options.rate_hz
-        self.ctl = Controller(table, self.period_s)
+        self.ctl = Controller(table, self.period_s, response_time_s=options.response_time_s)
         self.vehicle = Vehicle(sysid=options.sysid, compid=options.compid,
                                fix_source=options.fix_source,
                                our_ids=(link.mav.srcSystem, link.mav.srcComponent))
@@ -273,10 +277,11 @@ class Flight(Sequences):
             fixes, ages = self._fresh_fixes(now)
             velocity = self._velocity(now)
             blind = self.table.order == 2 and velocity is None
+            give_v = self.table.order == 2 or self.ctl.response_time_s > 0
             if blind:  # no fresh velocity telemetry: the order-2 law cannot run, hover
                 cmd = Command((0.0, 0.0), None, self.ctl.cell, "stale", (0.0, 0.0), None)
             else:
-                cmd = self.ctl.step(fixes, velocity if self.table.order == 2 else None)
+                cmd = self.ctl.step(fixes, velocity if give_v else None)
             ok = cmd.status in ("ok", "goal") and not blind
             check = self._monitor(cmd, fixes) if ok and self.o.fixes == "mavlink" else None
             target = None
@@ -328,7 +333,8 @@ class Flight(Sequences):
                 self._event("failsafe", f"fixes back after {now - lost_since:.1f} s: resuming")
                 lost_since = None
             speed = math.hypot(*self._velocity_or_zero(now))
-            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None):
+            holding = target is not None and self.approach is not None and self.approach.holding
+            if goal.update(now, self._goal_fix(cmd, fixes) if ok else None, holding=holding):
                 return "goal reached"
             self._show(cmd, ages, speed)
 
@@ -378,9 +384,10 @@ class Flight(Sequences):
         if self.monitor.first_excess(check):
             assert check is not None
             self._event("monitor", f"cell {check.cell}: the landmarks are {check.residual_m:.2f} m "
-                        f"from the table's layout (best rigid fit of {check.landmarks}), beyond "
-                        f"its certified margin {check.margin_m:.2f} m: the certificate does not "
-                        "cover this world", "warning")
+                        f"from the table's layout (best rigid fit of {check.landmarks}, averaged "
+                        f"over {check.ticks} ticks), beyond its certified margin "
+                        f"{check.margin_m:.2f} m + {check.noise_m:.2f} m for fix noise: the "
+                        "certificate does not cover this world", "warning")
         return check
 
     def _stalled(self, text: str, now: float) -> float | None:
@@ -613,10 +620,12 @@ class Flight(Sequences):
             return
         t = time.time_ns()
         self.rec.fixes(t, fixes, ages)
-        self.rec.control(t, fixes, velocity if self.table.order == 2 else None, cmd, sent,
+        give_v = self.table.order == 2 or self.ctl.response_time_s > 0
+        self.rec.control(t, fixes, velocity if give_v else None, cmd, sent,
                          target=target)
         if check is not None:
-            self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks)
+            self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks,
+                             noise_m=check.noise_m, ticks=check.ticks)
 
     def _record_state(self, now: float) -> None:
         if self.rec is None or self.tm.position_ned is None:
@@ -653,7 +662,11 @@ class _GoalWatch:
     ``hold_s`` of consecutive fixes within it would never end. The speed is judged from the
     fixes too (the mean of the window's second half against its first half): PX4 SIH's velocity
     estimate reads up to 0.8 m/s while its position estimate holds within 0.1 m, and a vehicle
-    that does move shows it in its fixes.
+    that does move shows it in its fixes. While the final approach holds a position target at
+    the goal (``holding``) the vehicle is not passing over it but wandering round it with the
+    autopilot's position hold (PX4 SIH: 0.2-0.4 m/s at times), so the speed allowed is
+    ``HOLD_SPEED_FACTOR`` times larger, and the mean distance (not only the mean fix) must lie
+    within the tolerance.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
     >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
@@ -661,6 +674,11 @@ class _GoalWatch:
     >>> w = _GoalWatch(1.0, 0.1, 0.15)  # passing over the goal at 0.3 m/s
     >>> any(w.update(t / 10, (0.3 - 0.03 * t, 0.0)) for t in range(21))
     False
+    >>> def drift(holding):  # wandering across the goal at 0.2 m/s
+    ...     w = _GoalWatch(1.0, 0.1, 0.15)
+    ...     return any(w.update(t / 10, (0.12 - 0.02 * t, 0.0), holding=holding) for t in range(13))
+    >>> drift(holding=False), drift(holding=True)
+    (False, True)
     """
 
     def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
@@ -668,8 +686,10 @@ class _GoalWatch:
         self.since: float | None = None
         self.window: deque[tuple[float, float, float]] = deque()
 
-    def update(self, now: float, goal_fix: tuple[float, float] | None) -> bool:
-        """One tick: the goal fix (None outside a goal cell or without fresh fixes)."""
+    def update(self, now: float, goal_fix: tuple[float, float] | None, *,
+               holding: bool = False) -> bool:
+        """One tick: the goal fix (None outside a goal cell or without fresh fixes); ``holding``:
+        the final approach holds a position target at the goal this tick."""
         if goal_fix is None:
             self.since = None
             self.window.clear()
@@ -681,7 +701,11 @@ class _GoalWatch:
         n = len(self.window)
         east = sum(w[1] for w in self.window) / n
         north = sum(w[2] for w in self.window) / n
-        if now - self.since < self.hold_s or math.hypot(east, north) > self.tolerance_m:
+        # holding (more speed allowed): the mean *distance* too, so a vehicle swinging across
+        # the goal is not taken for one held at it
+        near = math.hypot(east, north) if not holding else \
+            sum(math.hypot(w[1], w[2]) for w in self.window) / n
+        if now - self.since < self.hold_s or near > self.tolerance_m:
             return False
         half = n // 2
         first, second = list(self.window)[:half], list(self.window)[half:]
@@ -691,4 +715,6 @@ class _GoalWatch:
         moved = math.hypot(sum(w[1] for w in second) / len(second) - sum(w[1] for w in first)
                            / half, sum(w[2] for w in second) / len(second)
                            - sum(w[2] for w in first) / half)
-        return span > 0 and moved / span < self.speed_m_s
+        limit = self.speed_m_s * (HOLD_SPEED_FACTOR if holding else 1.0)
+        return span > 0 and moved / span < limit
+
