@@ -308,7 +308,7 @@ def test_streams_not_heard_are_asked_for_again_until_they_come(building):
     again for each stream it has not heard for that long, and stops once the stream arrives."""
     from types import SimpleNamespace
 
-    from lpmav import fly
+    from lpmav.onboard import fly
 
     asked: list[tuple[float, int]] = []
     now = [0.0]

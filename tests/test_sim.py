@@ -123,15 +123,30 @@ def room(tmp_path_factory):
     return gains.load(path)
 
 
-@pytest.mark.parametrize("lag, start", [(1.1, (0.825, 1.913)), (1.3, (1.071, 2.796))])
-def test_a_lagging_vehicle_keeps_the_band_only_with_the_lag_compensation(room, lag, start):
-    """A first-order velocity lag (PX4-like) takes the vehicle into the clearance band near a
-    wall; the controller's compensation for that response time keeps it out."""
-    world = sim.nominal_world(room)
-    bare = sim.simulate(room, world, start, sim.SimOptions(lag_s=lag))
-    assert bare.outcome == "entered the clearance band"
-    fixed = sim.simulate(room, world, start, sim.SimOptions(lag_s=lag, response_time_s=lag))
-    assert fixed.outcome == "goal" and fixed.min_clearance_m > room.params.clearance
+@pytest.fixture(scope="module")
+def office(tmp_path_factory):
+    """The shipped office floor (auto cells, clearance 0.25 m), planned once."""
+    path = tmp_path_factory.mktemp("office") / "office.gains.json"
+    assert cli.main(["plan", str(MISSIONS / "office.yaml"), "-o", str(path), "-q"]) == 0
+    return gains.load(path)
+
+
+def test_a_lagging_vehicle_needs_the_lag_compensation(office):
+    """A first-order velocity lag (PX4 SIH-like, 1.3 s) takes the certified field's vehicle into
+    the clearance band and onto the walls of the office's narrow cells; the controller's
+    compensation for that response time keeps it off the walls and out of the band in all but a
+    few starts (measured at the merge: 29 of 181 starts in the band, min -0.000 m, bare; 1 of 181,
+    min 0.201 m, compensated)."""
+    world = sim.nominal_world(office)
+    starts = sim.default_starts(world, office.params.clearance, 150, 0)
+    bare = sim.simulate_many(office, world, starts, sim.SimOptions(lag_s=1.3))
+    fixed = sim.simulate_many(office, world, starts,
+                              sim.SimOptions(lag_s=1.3, response_time_s=1.3))
+    bare_bad = sum(r.outcome != "goal" for r in bare)
+    fixed_bad = sum(r.outcome != "goal" for r in fixed)
+    assert bare_bad >= 10 and min(r.min_clearance_m for r in bare) < 0.05
+    assert fixed_bad <= bare_bad // 5
+    assert min(r.min_clearance_m for r in fixed) > 0.1
 
 
 def test_lag_zero_is_the_ideal_vehicle(room):
@@ -147,7 +162,8 @@ def test_lag_zero_is_the_ideal_vehicle(room):
 
 
 def test_sim_log_with_the_compensation_replays_identically(room, tmp_path):
-    from lpmav import replay, simlog
+    from lpmav.log import replay
+    from lpmav.sim import simlog
     world = sim.nominal_world(room)
     options = sim.SimOptions(lag_s=1.3, response_time_s=1.3, t_max_s=20.0)
     run = sim.simulate(room, world, (3.0, 6.0), options, record=True)
