@@ -11,11 +11,11 @@ Importing lpmav loads only the onboard path (no scipy, shapely or matplotlib).
 """
 __version__ = "0.1.0"
 
-from .onboard.control import Command, Controller  # noqa: E402
-from .errors import (CellInfeasible, GainsError, LinkError, LogError, LpmavError,  # noqa: E402
+from .onboard.control import Command, Controller
+from .errors import (CellInfeasible, GainsError, LinkError, LogError, LpmavError,
                      MissionError, PlanInfeasible, SolverError, UsageError)
-from .gains import CellGains, GainTable  # noqa: E402
-from .gains import load as load_gains  # noqa: E402
+from .gains import CellGains, GainTable
+from .gains import load as load_gains
 
 __all__ = ["CellGains", "CellInfeasible", "Command", "Controller", "GainTable", "GainsError",
            "LinkError", "LogError", "LpmavError", "MissionError", "PlanInfeasible",

@@ -560,7 +560,7 @@ def _float(text: str) -> float:
         x = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if x != x or x in (float("inf"), float("-inf")):
+    if not math.isfinite(x):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
     return x
 

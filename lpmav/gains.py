@@ -447,7 +447,7 @@ def _objective(rd: _Reader, o: Mapping[str, Any], cells: tuple[CellGains, ...]) 
     raise rd.fail("objective", "expected 'goal' or 'patrol'")
 
 
-def _finite(v: int | float) -> bool:
+def _finite(v: float) -> bool:
     try:
         return math.isfinite(v)
     except OverflowError:  # an integer of hundreds of digits

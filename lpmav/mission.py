@@ -148,7 +148,7 @@ def _gc_paused() -> Iterator[None]:
 def parse_yaml(text: str, source: str) -> object:
     """Parse YAML text strictly (duplicate keys are errors). Raises MissionError with the line."""
     try:
-        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else ""

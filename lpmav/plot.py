@@ -18,17 +18,17 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.patches import Polygon as MplPolygon
 
-from .errors import LogError  # noqa: E402
-from .gains import FaceExit, GainTable, GoalObjective, PatrolObjective  # noqa: E402
-from .polygon import Point, centroid  # noqa: E402
-from .log.replay import (ControlRecord, EventRecord, FlightLog, StateRecord,  # noqa: E402
+from .errors import LogError
+from .gains import FaceExit, GainTable, GoalObjective, PatrolObjective
+from .polygon import Point, centroid
+from .log.replay import (ControlRecord, EventRecord, FlightLog, StateRecord,
                      Summary, by_run, timestamps)
 
 _WALL = "#222222"

@@ -57,7 +57,8 @@ def test_onboard_path_does_not_import_scipy_or_shapely(module):
     """STYLE: the code that flies stays small; the planner's libraries stay on the ground."""
     code = (f"import sys, {module}; heavy = [m for m in ('scipy', 'shapely', 'matplotlib') "
             "if m in sys.modules]; print(','.join(heavy))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "", f"{module} imports {out.stdout.strip()}"
 
@@ -142,8 +143,10 @@ def test_completion_is_offered_by_argcomplete(tmp_path):
            "COMP_POINT": "8", "_ARGCOMPLETE_COMP_WORDBREAKS": " "}
     out = tmp_path / "completions"
     env["_ARGCOMPLETE_STDOUT_FILENAME"] = str(out)
-    subprocess.run([sys.executable, "-m", "lpmav"], env=env, timeout=60, capture_output=True)
+    subprocess.run([sys.executable, "-m", "lpmav"], env=env, timeout=60, capture_output=True,
+                   check=False)
     assert out.read_text().split() == ["replay"]
     env.update(COMP_LINE="lpmav replay x.mcap --c", COMP_POINT="23")
-    subprocess.run([sys.executable, "-m", "lpmav"], env=env, timeout=60, capture_output=True)
+    subprocess.run([sys.executable, "-m", "lpmav"], env=env, timeout=60, capture_output=True,
+                   check=False)
     assert set(out.read_text().split()) == {"--check", "--csv"}

@@ -346,8 +346,8 @@ a: &a [[0, 0], [1, 0], [1, 1], [0, 1]]
     "lpmav: 1\nname: b\nvehicle: {order: 1, max_speed: 1}\nmap: {boundary: [[0,0],[4,0],[4,4],[0,4]]}\n"
     "objective: {patrol: &w [" + ", ".join(["[1, 1]"] * 60000) + "]}\n",
     _ALIAS_BOMB, "", "---\n...\n", "[1, 2", "lpmav: 1\nlpmav: 1\n", "{? [a]: 1}", "!!python/object:os.system {}",
-    "lpmav: 1\nname: x\nmap: {boundary: [[0,0],[4,0],[4,4],[0,4]]}\nvehicle: {order: 1, max_speed: 1}\n"
-    "objective: {goal: [1, 1]}\nvehicle: {order: 2}\n",
+    ("lpmav: 1\nname: x\nmap: {boundary: [[0,0],[4,0],[4,4],[0,4]]}\nvehicle: {order: 1, max_speed: 1}\n"
+     "objective: {goal: [1, 1]}\nvehicle: {order: 2}\n"),
     "lpmav: 1\nname: x\nmap: {boundary: [[0,0],[4,0],[4,4],[0,4]]}\nvehicle: {order: 1, "
     "max_speed: 1" + "0" * 500 + "}\nobjective: {goal: [1, 1]}\n",
 ], ids=["alias-bomb-cells", "alias-obstacles", "alias-patrol", "unknown-key", "empty", "only-markers",

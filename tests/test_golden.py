@@ -16,7 +16,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
-import make_golden  # noqa: E402
+import make_golden
 
 
 @pytest.mark.parametrize("name", make_golden.NAMES)

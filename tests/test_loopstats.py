@@ -10,8 +10,8 @@ def test_a_window_closes_after_window_s_and_reports_its_ticks() -> None:
     s = LoopStats(0.05, window_s=1.0)
     lines = [s.tick(0.05 * k, 0.001, 0.002) for k in range(40)]  # 2 s of ticks
     closed = [line for line in lines if line is not None]
-    assert closed == ["window 0: ticks=20 work_mean_ms=2.000 work_max_ms=2.000 late_max_ms=1.0 "
-                      "missed=0"]
+    assert closed == [("window 0: ticks=20 work_mean_ms=2.000 work_max_ms=2.000 late_max_ms=1.0 "
+                       "missed=0")]
     assert s.missed == 0 and s.work.n == 40
 
 

@@ -107,8 +107,8 @@ CASES: list[tuple[str, str, Mutation, str, str]] = [
      _set("controller", {"objective": "weighted", "progress_share": 0.5}),
      "controller.progress_share", "used only with objective: progress"),
     ("progress_share beside w_l", "square", _set("controller", {"w_l": 5.0, "progress_share": 0.5}),
-     "controller.progress_share", "used only with objective: progress (this mission's "
-     "objective is weighted, since it sets w_b or w_l)"),
+     "controller.progress_share", ("used only with objective: progress (this mission's "
+      "objective is weighted, since it sets w_b or w_l)")),
     ("unknown objective", "square", _set("controller", {"objective": "fastest"}),
      "controller.objective", "expected progress or weighted, got a string 'fastest'"),
     ("share of 0", "square", _set("controller", {"progress_share": 0}),

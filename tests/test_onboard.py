@@ -107,7 +107,7 @@ def test_feed_forward_never_runs_away(room, tau_s, kp):
 
 def test_without_the_trim_the_drift_would_hold_it_off(room, monkeypatch):
     """The trim is what removes the offset a proportional position loop leaves."""
-    import lpmav.onboard.approach as approach
+    from lpmav.onboard import approach
     monkeypatch.setattr(approach, "TRIM_GAIN_PER_S", 0.0)
     goal = room.objective.point
     track, _ = _fly_approach(room, (goal[0] - 1.0, goal[1]), (0.3, 0.0), bias=(0.12, -0.09),
@@ -228,8 +228,8 @@ def test_fly_a_mission_says_plan_it_first(capsys):
     path = MISSIONS / "office.yaml"
     assert cli.main(["fly", str(path), "--link", "udp:127.0.0.1:21999", "--no-log"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"error: {path}: this is a mission, not a gain table: run 'lpmav plan "
-                   f"{path}' first and fly the .gains.json it writes"]
+    assert err == [(f"error: {path}: this is a mission, not a gain table: run 'lpmav plan "
+                    f"{path}' first and fly the .gains.json it writes")]
 
 
 def test_fly_help_names_the_default_log(capsys):

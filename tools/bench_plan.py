@@ -248,8 +248,8 @@ def stage_cost(rows: list[dict[str, Any]]) -> str:
     head = ("| floor | cells | LP stage weighted | LP stage progress | ratio | HiGHS weighted | "
             "HiGHS progress | ratio | in-process total weighted | progress | ratio | "
             "plan CPU s weighted | progress | ratio |")
-    lines = ["progress (stages A, B, L1) against weighted (stage 1, L1), same floor, runs "
-             "interleaved; seconds, medians", "", head, "|" + "---|" * (head.count("|") - 1)]
+    lines = [("progress (stages A, B, L1) against weighted (stage 1, L1), same floor, runs "
+              "interleaved; seconds, medians"), "", head, "|" + "---|" * (head.count("|") - 1)]
     by = {r["floor"]: r for r in rows}
     for r in rows:
         if not r["floor"].endswith("w") or r["floor"][:-1] not in by:

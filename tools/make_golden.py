@@ -18,7 +18,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from lpmav import gains, mission  # noqa: E402
+from lpmav import gains, mission
 from lpmav.plan import planner as plan
 
 NAMES = ("building", "office", "patrol", "lroom", "lroom_patrol")

@@ -9,6 +9,7 @@ rotated. Each deformation is a map of vertices, applied to every cell and to the
 """
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -29,7 +30,7 @@ def grid_cells(xs: list[float], ys: list[float], hole: tuple[float, float, float
         for i in range(len(xs) - 1):
             x0, x1 = xs[i], xs[i + 1]
             levels = [ys[j]] + [y for y in (extra_y or {}).get(i, []) if ys[j] < y < ys[j + 1]] + [ys[j + 1]]
-            for y0, y1 in zip(levels, levels[1:]):
+            for y0, y1 in itertools.pairwise(levels):
                 if hx0 <= x0 and x1 <= hx1 and hy0 <= y0 and y1 <= hy1:
                     continue
                 cells.append([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
@@ -141,8 +142,8 @@ commands), an indoor drone at 1 m/s keeping 0.3 m from walls. Worlds: building.*
     out = {"building.yaml": mission("building", head, boundary, block, cells, objective, vehicle,
                                     controller)}
     worlds = {
-        "walls-moved": ("outer walls moved: east wall 2 m out, north wall 1.5 m out, west wall "
-                        "1 m in", lambda p: (p[0] - 1.0 * (p[0] == 0) + 2.0 * (p[0] == 24),
+        "walls-moved": (("outer walls moved: east wall 2 m out, north wall 1.5 m out, west wall "
+                         "1 m in"), lambda p: (p[0] - 1.0 * (p[0] == 0) + 2.0 * (p[0] == 24),
                                              p[1] + 1.5 * (p[1] == 16))),
         "obstacle-enlarged": ("office block enlarged by 12 % about its centre",
                               scale_about((12.0, 8.0), 1.12, on_rect(BUILDING_BLOCK))),

@@ -261,7 +261,7 @@ class Flight(Sequences):
                 # the fixes came every period, and this period's are late: wait a little
                 since = last_tick
                 self._pump_to(next_t + FIX_WAIT_S, stream=False,
-                              stop=lambda: self._fix_rx > since)
+                              stop=lambda: self._fix_rx > since)  # noqa: B023 - used at once
             now = self.clock()
             last_tick = now
             due = next_t

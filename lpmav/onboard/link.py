@@ -28,11 +28,11 @@ from typing import Any, Literal
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 framing
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from . import frames  # noqa: E402
-from ..errors import LinkError, UsageError  # noqa: E402
+from . import frames
+from ..errors import LinkError, UsageError
 
 Flavor = Literal["ardupilot", "px4"]
 
@@ -274,7 +274,7 @@ def _bad_data_reason(msg: Any, check: SignatureCheck | None) -> str:
         if not _signed_flag(msg.data):
             return "unsigned frame"
         return check.reason if check is not None and check.reason else "wrong signature"
-    if why.startswith("Bad prefix") or why.startswith("invalid MAVLink prefix"):
+    if why.startswith(("Bad prefix", "invalid MAVLink prefix")):
         return "bytes that are not a MAVLink frame"
     if "CRC" in why:
         return "bad CRC"
@@ -311,7 +311,7 @@ class Link:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=source_component,
                                                    dialect="ardupilotmega", autoreconnect=True)
-        except Exception as e:  # pymavlink raises bare Exceptions and OSErrors alike
+        except Exception as e:  # noqa: BLE001 - pymavlink raises bare Exceptions and OSErrors alike
             raise LinkError(f"cannot open {url}: {e}") from None
         self.url = url
         self.mav = self.conn.mav

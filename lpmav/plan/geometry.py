@@ -9,6 +9,7 @@ shared edge first) within ``max_cell_size`` (cell diameter), every shared vertex
 """
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -735,15 +736,15 @@ def _wall_pieces(coords: list[Point], step: float, cuts: set[Point],
     """The edges of a closed ring, cut at the points of ``cuts`` on them, then into pieces of at
     most ``step``."""
     pieces: list[tuple[Point, Point]] = []
-    for a, b in zip(coords, coords[1:]):
+    for a, b in itertools.pairwise(coords):
         on = sorted((c for c in cuts if _on_segment(c, a, b, tol)), key=lambda c: math.dist(a, c))
         stops = [a, *on, b]
-        for p, q in zip(stops, stops[1:]):
+        for p, q in itertools.pairwise(stops):
             length = math.dist(p, q)
             n = max(1, math.ceil(length / step - 1e-9)) if math.isfinite(step) else 1
             ends = [p] + [(p[0] + (q[0] - p[0]) * k / n, p[1] + (q[1] - p[1]) * k / n)
                           for k in range(1, n)] + [q]
-            pieces.extend(zip(ends, ends[1:]))
+            pieces.extend(itertools.pairwise(ends))
     return pieces
 
 

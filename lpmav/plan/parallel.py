@@ -18,9 +18,12 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from .lp import CellSpec, LpParams, Outcome, solve_cells
+
+if TYPE_CHECKING:
+    from typing_extensions import Self
 
 #: Cells per chunk: large enough that pickling is a small part, small enough to balance.
 CHUNK = 200
@@ -36,7 +39,7 @@ class Pool:
         self.used = False  # set by the caller when it hands the pool a map
         self.workers: list[subprocess.Popen[bytes]] = []
 
-    def __enter__(self) -> Pool:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -142,7 +145,7 @@ def _receive(stream: IO[bytes]) -> Any:
     data = stream.read(n)
     if len(data) < n:
         raise EOFError("worker closed its output")
-    return pickle.loads(data)  # noqa: S301 - our own child process
+    return pickle.loads(data)  # from our own child process
 
 
 def serve() -> None:

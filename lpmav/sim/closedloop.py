@@ -280,7 +280,7 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
     lap = LapCounter(cycle)
     settled_since: float | None = None
     outcome, t_goal = "timeout", None
-    steps = int(round(options.t_max_s / dt))
+    steps = round(options.t_max_s / dt)
     for k in range(1, steps + 1):
         seen = visible[true_cell] if true_cell is not None else ()
         px, py = p

@@ -396,7 +396,7 @@ def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
     flight = run.finish(timeout=90)
     assert flight.status == 1, flight.out
     stall = re.search(r"^stall: no progress in cell 0 for (\d+) s; expected exit \(no certified "
-                      r"time\) (\d+) s: holding; abort in 3 s$", flight.out, re.M)
+                      r"time\) (\d+) s: holding; abort in 3 s$", flight.out, re.MULTILINE)
     assert stall and int(stall.group(1)) >= max(2 * int(stall.group(2)), 15), flight.out
     assert flight.lines[-1].startswith("aborted: no progress in cell 0"), flight.out
     assert flight.truth.mode[-1] == "LOITER"
