@@ -570,9 +570,10 @@ class _Progress:
     the seconds spent in a stage without counts, refreshed by a timer thread). Elsewhere (a log,
     a pipe): a plain line at most every ``log_every_s`` once the job has run ``after_s``."""
 
-    def __init__(self, label: str, stream: TextIO = sys.stderr, *, after_s: float = 1.0,
+    def __init__(self, label: str, stream: TextIO | None = None, *, after_s: float = 1.0,
                  log_every_s: float = 30.0) -> None:
         import threading
+        stream = sys.stderr if stream is None else stream  # the stderr of now, not of import
         self.label, self.stream = label, stream
         self.started = self.stage_started = time.monotonic()
         self.after_s, self.log_every_s = after_s, log_every_s

@@ -388,7 +388,7 @@ def test_valid_room_is_planned(data, tmp_path, capsys):
 # --- clear of the walls implies inside the cell's safe set (issue 14) --------------------------
 
 def _deepest_gap(m: mission_mod.Mission) -> float:
-    from lpmav.mapcheck import band_gaps
+    from lpmav.plan.mapcheck import band_gaps
     dec = decompose(m)
     gaps = band_gaps(dec.cells, dec.neighbors, dec.corners, m.vehicle.clearance, step=0.02)
     return gaps[0].depth if gaps else 0.0
@@ -404,8 +404,8 @@ def test_band_gaps_measure_a_cell_that_runs_past_a_wall_end() -> None:
     # free space: an L around the corner (0, 0); wall y = 0 for x <= 0, wall x = 0 for y <= 0
     lower = ((-1.0, 0.0), (0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (-1.0, 1.0))
     right = ((0.0, -1.0), (1.0, -1.0), (1.0, 0.0), (0.0, 0.0))
-    from lpmav.geometry import build
-    from lpmav.mapcheck import band_gaps
+    from lpmav.plan.geometry import build
+    from lpmav.plan.mapcheck import band_gaps
     dec = build([lower, right])
     gaps = band_gaps(dec.cells, dec.neighbors, dec.corners, c, step=0.01)
     upper = next(g for g in gaps if dec.cells[g.cell] == dec.cells[0])
