@@ -653,6 +653,21 @@ class Flight(Sequences):
         return int((self.clock() - self.started) * 1000)
 
 
+def _quarter_distance(window: deque[tuple[float, float, float]]) -> float:
+    """Mean distance from the origin of the means of the window's four consecutive quarters.
+
+    >>> _quarter_distance(deque((t, 0.3 * (-1) ** t, 0.0) for t in range(24)))  # noise round 0
+    0.0
+    >>> round(_quarter_distance(deque((t, 0.2 if t < 10 else -0.2, 0.0) for t in range(20))), 3)
+    0.2
+    """
+    pts = list(window)
+    k = max(1, len(pts) // 4)
+    chunks = [pts[i:i + k] for i in range(0, len(pts), k)]
+    return sum(math.hypot(sum(p[1] for p in c) / len(c), sum(p[2] for p in c) / len(c))
+               for c in chunks) / len(chunks)
+
+
 class _GoalWatch:
     """Decides "goal reached": the goal landmark's fix, averaged over the last ``hold_s``, lies
     within ``tolerance_m`` of the vehicle, which has moved slower than ``speed_m_s`` meanwhile.
@@ -701,10 +716,11 @@ class _GoalWatch:
         n = len(self.window)
         east = sum(w[1] for w in self.window) / n
         north = sum(w[2] for w in self.window) / n
-        # holding (more speed allowed): the mean *distance* too, so a vehicle swinging across
-        # the goal is not taken for one held at it
-        near = math.hypot(east, north) if not holding else \
-            sum(math.hypot(w[1], w[2]) for w in self.window) / n
+        # holding (more speed allowed): the mean distance of the window's quarters too, so a
+        # vehicle swinging across the goal is not taken for one held at it; quarters, not single
+        # fixes, so that fix noise (0.1 m per axis: a mean single-fix distance of 0.125 m at the
+        # goal itself) does not hide a vehicle that is there
+        near = math.hypot(east, north) if not holding else _quarter_distance(self.window)
         if now - self.since < self.hold_s or near > self.tolerance_m:
             return False
         half = n // 2

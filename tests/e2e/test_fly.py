@@ -383,22 +383,40 @@ controller: {c_b: 0.2, c_v: 0.1}
 @pytest.mark.e2e
 def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
                                                                tmp_path: Path) -> None:
-    """A table whose south cell has S_l = 0 (the planner warns: no guaranteed progress): the
-    vehicle settles inside it; past max(2 x the cell's expected exit, 15 s) the watchdog says
-    so, holds position for --stall-patience, then aborts to LOITER (exit 1), a stall event in
-    the log."""
+    """A cell whose gains make no progress (the planner's progress floor never writes one, so the
+    table is edited: the start cell's K1 zeroed, its S_l 0, as a vehicle that cannot follow its
+    field would look): the vehicle stays inside it; past max(2 x the cell's expected exit, 15 s)
+    the watchdog says so, holds position for --stall-patience, then aborts to LOITER (exit 1),
+    a stall event in the log."""
+    import json
+
+    from lpmav import gains as gains_mod
+    from lpmav.onboard.control import Controller
+
     mission_path = tmp_path / "stuck.yaml"
     mission_path.write_text(STUCK_ROOM, encoding="utf-8")
     gains_path, world = tmp_path / "stuck.gains.json", tmp_path / "stuck.world.yaml"
     assert cli.main(["plan", str(mission_path), "-o", str(gains_path),
                      "--export-cells", str(world)]) == 0
-    run = launch(world, gains_path, at=(3.0, 1.0), log=True, fly=("--stall-patience", "3"))
+    start = (3.0, 1.0)
+    table = gains_mod.load(gains_path)
+    ids = Controller(table, period_s=0.05).step(
+        {i: (x - start[0], y - start[1]) for i, (x, y) in enumerate(table.landmarks)}).cell
+    assert ids is not None
+    data = json.loads(gains_path.read_text(encoding="utf-8"))
+    cell = data["cells"][ids]
+    cell["K1"] = [[0.0] * len(row) for row in cell["K1"]]
+    cell["slack"]["S_l"] = 0.0
+    if cell.get("margins"):
+        cell["margins"]["exit_time_s"] = None
+    gains_path.write_text(json.dumps(data), encoding="utf-8")
+    run = launch(world, gains_path, at=start, log=True, fly=("--stall-patience", "3"))
     flight = run.finish(timeout=90)
     assert flight.status == 1, flight.out
-    stall = re.search(r"^stall: no progress in cell 0 for (\d+) s; expected exit \(no certified "
-                      r"time\) (\d+) s: holding; abort in 3 s$", flight.out, re.MULTILINE)
+    stall = re.search(rf"^stall: no progress in cell {ids} for (\d+) s; expected exit \(no "
+                      r"certified time\) (\d+) s: holding; abort in 3 s$", flight.out, re.MULTILINE)
     assert stall and int(stall.group(1)) >= max(2 * int(stall.group(2)), 15), flight.out
-    assert flight.lines[-1].startswith("aborted: no progress in cell 0"), flight.out
+    assert flight.lines[-1].startswith(f"aborted: no progress in cell {ids}"), flight.out
     assert flight.truth.mode[-1] == "LOITER"
     assert flight.log is not None
     events = [e for e in replay.read(flight.log).events if e.kind == "stall"]
