@@ -468,18 +468,31 @@ def airborne(fl: Flight, min_up: float = 0.5) -> list[tuple[float, float, float,
 
 
 def arrival(fl: Flight, goal: tuple[float, float]) -> dict[str, float]:
-    """Held error (median distance to the goal over the 1 s before lpmav said "goal reached"),
-    time from first within 1 m to "goal reached", and the whole flight's time."""
+    """Where the flight ends: the median distance to the goal while the vehicle is held there,
+    from lpmav's "goal reached" until it has descended below half the mission altitude
+    (``held_m``; issue 15: "flights end with the vehicle held within ..."); the median over the
+    1 s before "goal reached" (``before_m``, what lpmav's own tolerance judged); the time from
+    first within 1 m to "goal reached", and the whole flight's time."""
     t_goal = fl.line_time("goal reached")
     assert t_goal is not None, fl.describe()
-    held = [math.hypot(x - goal[0], y - goal[1]) for t, x, y, _ in fl.track
-            if t_goal - 1.0 <= t <= t_goal]
-    assert held, f"{fl.name}: no position samples before goal reached"
-    held.sort()
+    before = sorted(math.hypot(x - goal[0], y - goal[1]) for t, x, y, _ in fl.track
+                    if t_goal - 1.0 <= t <= t_goal)
+    assert before, f"{fl.name}: no position samples before goal reached"
+    top = max(up for _, _, _, up in fl.track)
+    after = []
+    for t, x, y, up in fl.track:
+        if t < t_goal:
+            continue
+        if up < 0.5 * top:
+            break
+        after.append(math.hypot(x - goal[0], y - goal[1]))
+    assert after, f"{fl.name}: no position samples after goal reached"
+    after.sort()
     first_1m = next((t for t, x, y, _ in airborne(fl)
                      if math.hypot(x - goal[0], y - goal[1]) < 1.0), None)
     assert first_1m is not None, fl.describe()
-    return {"held_m": held[len(held) // 2], "held_max_m": held[-1],
+    return {"held_m": after[len(after) // 2], "held_max_m": after[-1],
+            "before_m": before[len(before) // 2],
             "within_1m_to_goal_s": t_goal - first_1m, "goal_s": t_goal - fl.t0,
             "flight_s": fl.t1 - fl.t0}
 
