@@ -11,12 +11,13 @@ Importing lpmav loads only the onboard path (no scipy, shapely or matplotlib).
 """
 __version__ = "0.1.0"
 
-from .onboard.control import Command, Controller
+from .onboard.control import Command, Controller, ControllerConfig
 from .errors import (CellInfeasible, GainsError, LinkError, LogError, LpmavError,
                      MissionError, PlanInfeasible, SolverError, UsageError)
 from .gains import CellGains, GainTable
 from .gains import load as load_gains
 
-__all__ = ["CellGains", "CellInfeasible", "Command", "Controller", "GainTable", "GainsError",
+__all__ = ["CellGains", "CellInfeasible", "Command", "Controller", "ControllerConfig",
+           "GainTable", "GainsError",
            "LinkError", "LogError", "LpmavError", "MissionError", "PlanInfeasible",
            "SolverError", "UsageError", "__version__", "load_gains"]

@@ -882,15 +882,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
         from .log import recorder as flight_log
         start_ns = time.time_ns()
         log_path = args.log or flight_log.default_path(start_ns)
-        from .onboard.control import GOAL_TOLERANCE_M, HYSTERESIS_M
         recorder = flight_log.Recorder(
-            log_path, table, period_s=1.0 / args.rate, hysteresis_m=HYSTERESIS_M,
-            goal_tolerance_m=GOAL_TOLERANCE_M, start_ns=start_ns,
+            log_path, table, controller=options.controller_config(), start_ns=start_ns,
             metadata={**flight_log.flight_metadata(link=args.link, autopilot="detected at connect",
                                                    argv=["lpmav", *sys.argv[1:]],
                                                    start_ns=start_ns),
-                      "fix_timeout_s": f"{args.fix_timeout:g}",
-                      "response_time_s": repr(float(args.response_time))},
+                      "fix_timeout_s": f"{args.fix_timeout:g}"},
             gains_json=args.gains.read_bytes())
     tty = sys.stdout.isatty()
     status = _StatusLine() if tty else None

@@ -159,3 +159,21 @@ def test_lag_compensation_is_the_field_a_response_time_ahead(p, v):
 def test_response_time_must_not_be_negative():
     with pytest.raises(ValueError, match="response_time_s"):
         lpmav.Controller(TABLE, response_time_s=-0.1)
+
+
+def test_settings_come_from_keywords_or_one_config():
+    """interfaces.md's ``Controller(table, period_s=0.05)`` and ``config=`` give the same
+    controller; its settings are ``config``; both at once is a mistake."""
+    config = lpmav.ControllerConfig(period_s=0.02, hysteresis_m=0.05, goal_tolerance_m=0.2,
+                                    response_time_s=0.7)
+    by_keywords = lpmav.Controller(TABLE, 0.02, hysteresis_m=0.05, goal_tolerance_m=0.2,
+                                   response_time_s=0.7)
+    assert by_keywords.config == config
+    assert lpmav.Controller(TABLE, config=config).config is config
+    assert lpmav.Controller(TABLE, period_s=0.05).config == lpmav.ControllerConfig()
+    fixes, v = fixes_at(TABLE, (3.5, 1.0)), (0.3, -0.2)
+    assert lpmav.Controller(TABLE, config=config).step(fixes, v) == by_keywords.step(fixes, v)
+    with pytest.raises(TypeError, match="not both"):
+        lpmav.Controller(TABLE, period_s=0.05, config=config)
+    with pytest.raises(ValueError, match="period_s"):
+        lpmav.ControllerConfig(period_s=0.0)

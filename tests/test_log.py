@@ -22,7 +22,7 @@ from lpmav import gains, mission
 from lpmav.log import recorder as log
 from lpmav.plan import planner as plan
 from lpmav.log import replay
-from lpmav.onboard.control import Command, Controller
+from lpmav.onboard.control import Command, Controller, ControllerConfig
 from lpmav.errors import LogError
 
 MISSION = {"lpmav": 1, "name": "t",
@@ -59,7 +59,7 @@ def fly(path: Path, steps: int = 200) -> tuple[dict[str, int], dict[str, int]]:
     t = table()
     clock = FakeClock()
     ctl = Controller(t, 0.05)
-    rec = log.Recorder(path, t, period_s=0.05, gains_json=gains_bytes(),
+    rec = log.Recorder(path, t, controller=ControllerConfig(), gains_json=gains_bytes(),
                        mission_yaml=b"name: t\n", start_ns=T0, clock=clock,
                        metadata=log.flight_metadata(link="udp:127.0.0.1:14550",
                                                     autopilot="ardupilot",
@@ -219,14 +219,14 @@ def test_floats_round_trip_exactly_and_nan_becomes_null() -> None:
 
 def test_unwritable_path_is_a_log_error(tmp_path: Path) -> None:
     with pytest.raises(LogError) as e:
-        log.Recorder(tmp_path / "no" / "such" / "dir.mcap", table(), period_s=0.05)
+        log.Recorder(tmp_path / "no" / "such" / "dir.mcap", table(), controller=ControllerConfig())
     assert e.value.exit_status == 2
     assert "dir.mcap" in str(e.value) and "cannot write the flight log" in str(e.value)
 
 
 def test_write_errors_stop_recording_without_raising(tmp_path: Path) -> None:
     """A full disk must not stop a flight: the first OSError is kept, later calls are no-ops."""
-    rec = log.Recorder(tmp_path / "f.mcap", table(), period_s=0.05, start_ns=T0)
+    rec = log.Recorder(tmp_path / "f.mcap", table(), controller=ControllerConfig(), start_ns=T0)
 
     def broken(*_: object) -> int:
         raise OSError(28, "No space left on device")
@@ -245,7 +245,7 @@ def test_recording_from_two_threads(tmp_path: Path) -> None:
     import threading
 
     path = tmp_path / "t.mcap"
-    rec = log.Recorder(path, table(), period_s=0.05, start_ns=T0)
+    rec = log.Recorder(path, table(), controller=ControllerConfig(), start_ns=T0)
     cmd = Command((0.0, 0.0), None, None, "lost", (0.0, 0.0), None)
 
     def reader() -> None:
@@ -266,8 +266,9 @@ CHILD = textwrap.dedent("""
     import sys, time
     from lpmav import gains
     from lpmav.log import recorder as log
-    from lpmav.onboard.control import Command
-    rec = log.Recorder(sys.argv[2], gains.load(sys.argv[1]), period_s=0.01)
+    from lpmav.onboard.control import Command, ControllerConfig
+    rec = log.Recorder(sys.argv[2], gains.load(sys.argv[1]),
+                       controller=ControllerConfig(period_s=0.01))
     cmd = Command((0.1, 0.2), None, 0, "ok", (0.1, 0.2), 1.0)
     k = 0
     while True:

@@ -19,7 +19,7 @@ from lpmav.plan import planner as plan
 from lpmav.log import replay
 from lpmav.sim import closedloop as sim
 from lpmav.sim import simlog
-from lpmav.onboard.control import Controller
+from lpmav.onboard.control import Controller, ControllerConfig
 from lpmav.errors import LogError
 
 MISSION = {"lpmav": 1, "name": "t",
@@ -59,7 +59,7 @@ def fly(path: Path, steps: int = 400, *, alter: int | None = None,
     t = table()
     clock = [T0]
     ctl = Controller(t, 0.05)
-    rec = log.Recorder(path, t, period_s=0.05, start_ns=T0, clock=lambda: clock[0],
+    rec = log.Recorder(path, t, controller=ControllerConfig(), start_ns=T0, clock=lambda: clock[0],
                        metadata=log.flight_metadata(link="udp:127.0.0.1:14550", autopilot="px4",
                                                     argv=["lpmav", "fly"], start_ns=T0))
     p = (1.0, 1.0)
@@ -270,7 +270,7 @@ def test_csv_names_units_and_keeps_east_before_north(flown: Flown, tmp_path: Pat
 
 def test_csv_of_an_order_2_flight_gives_u_in_m_s2(tmp_path: Path) -> None:
     t = table(2)
-    rec = log.Recorder(tmp_path / "o2.mcap", t, period_s=0.05, start_ns=T0,
+    rec = log.Recorder(tmp_path / "o2.mcap", t, controller=ControllerConfig(), start_ns=T0,
                        clock=lambda: T0, metadata={})
     ctl = Controller(t, 0.05)
     p = (1.0, 1.0)
@@ -322,6 +322,23 @@ def test_sim_log_round_trips_and_checks(order: int, tmp_path: Path) -> None:
     assert f"{len(runs)} runs" in replay.format_summary(s)
 
 
+def test_check_rebuilds_the_settings_the_runs_flew_with(tmp_path: Path) -> None:
+    """Every setting of the simulated Controller is in the log, and --check flies with them: a
+    goal tolerance and lag compensation other than the defaults still check identical."""
+    t = table(1)
+    world = sim.nominal_world(t)
+    starts = sim.default_starts(world, t.params.clearance)[:2]
+    options = sim.SimOptions(period_s=0.04, t_max_s=40.0, goal_tolerance_m=0.3,
+                             response_time_s=0.6, lag_s=0.6)
+    runs = sim.simulate_many(t, world, starts, options)
+    path = tmp_path / "sim.mcap"
+    simlog.record_sim(path, t, world, runs, options, ["lpmav", "sim", "t.gains.json"])
+    flight = replay.read(path)
+    assert replay.controller_config(flight) == options.controller_config()
+    result = replay.check(flight)
+    assert result.ok and result.steps == sum(len(r.t) - 1 for r in runs)
+
+
 def test_not_a_log(tmp_path: Path) -> None:
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"this is not an MCAP file at all")
@@ -344,7 +361,8 @@ def test_not_a_log(tmp_path: Path) -> None:
 def test_csv_gives_the_final_approach_target_east_north_up(tmp_path: Path) -> None:
     """A setpoint with a position target (NED on the wire) comes out as target_east/north/up."""
     t = table()
-    rec = log.Recorder(tmp_path / "a.mcap", t, period_s=0.05, start_ns=T0, clock=lambda: T0,
+    rec = log.Recorder(tmp_path / "a.mcap", t, controller=ControllerConfig(), start_ns=T0,
+                       clock=lambda: T0,
                        metadata={})
     cmd = Controller(t, 0.05).step({i: (q[0] - 1.0, q[1] - 1.0) for i, q in enumerate(t.landmarks)})
     rec.control(T0, {}, None, cmd, (0.1, 0.2, 0.0), target=(3.0, 4.0, -1.5))

@@ -43,7 +43,7 @@ from bench_common import gains_for, machine_line
 from lpmav import gains
 from lpmav.log import recorder as log
 from lpmav.sim import closedloop as sim
-from lpmav.onboard.control import Command
+from lpmav.onboard.control import Command, ControllerConfig
 
 T0 = 1_700_000_000_000_000_000
 
@@ -149,7 +149,8 @@ def bench_cost(table: gains.GainTable, minutes: float, rate_hz: float, tmp: Path
     """Cost per message and per step, flush cost, and log size per flight minute."""
     clock = [T0]
     path = tmp / "bench.mcap"
-    rec = log.Recorder(path, table, period_s=1 / rate_hz, start_ns=T0, clock=lambda: clock[0])
+    rec = log.Recorder(path, table, controller=ControllerConfig(period_s=1 / rate_hz), start_ns=T0,
+                       clock=lambda: clock[0])
     flushes: list[int] = []
     flush = rec.flush
 
@@ -182,7 +183,7 @@ def bench_cost(table: gains.GainTable, minutes: float, rate_hz: float, tmp: Path
 def child(gains_path: str, path: str, rate_hz: float) -> None:
     """Record in real time until killed (the kill-loss measurement's subject)."""
     table = gains.load(gains_path)
-    rec = log.Recorder(path, table, period_s=1 / rate_hz)
+    rec = log.Recorder(path, table, controller=ControllerConfig(period_s=1 / rate_hz))
     timer = Timer()
     pack = frames()
     period = 1 / rate_hz

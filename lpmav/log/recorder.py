@@ -26,9 +26,10 @@ topic                  schema                     one message per
 Attachments: ``gains.json`` (the gain table, byte for byte), ``mission.yaml`` when known, and
 ``world.json`` (the world's cells) for simulations in a deformed world. Metadata ``lpmav``: format,
 kind (fly or sim), lpmav version, link, autopilot, command line, start time, and the controller's
-parameters (``period_s``, ``hysteresis_m``, ``goal_tolerance_m``) so that ``lpmav replay --check``
-rebuilds the same ``Controller``. Metadata ``lpmav.end`` and a final ``end`` event carry the
-outcome; a file without them was not closed (killed or crashed).
+settings (``ControllerConfig``: ``period_s``, ``hysteresis_m``, ``goal_tolerance_m``,
+``response_time_s``) so that ``lpmav replay --check`` rebuilds the same ``Controller``. Metadata
+``lpmav.end`` and a final ``end`` event carry the outcome; a file without them was not closed
+(killed or crashed).
 
 Crash safety: the chunk in progress is closed and the file object flushed at least every
 ``flush_interval_s`` (0.25 s) of the recorder's clock, so a SIGKILL loses at most that much plus
@@ -55,7 +56,7 @@ from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 from mcap.writer import CompressionType, Writer
 
 from .. import __version__
-from ..onboard.control import GOAL_TOLERANCE_M, HYSTERESIS_M, Command
+from ..onboard.control import Command, ControllerConfig
 from ..errors import LogError
 from ..gains import GainTable, GoalObjective, to_dict
 
@@ -553,7 +554,7 @@ class Recorder:
     ----------
     path : the file to write (replaced if it exists).
     table : the gain table flown (drawn as the floor plan; stored as ``gains.json``).
-    period_s, hysteresis_m, goal_tolerance_m : the ``Controller``'s parameters, for ``--check``.
+    controller : the flying ``Controller``'s ``config``, recorded for ``--check``.
     metadata : extra ``lpmav`` metadata, e.g. from ``flight_metadata`` (values made strings).
     gains_json : the gain table file's bytes; default: the table serialised.
     mission_yaml : the mission file's bytes, when known.
@@ -571,12 +572,11 @@ class Recorder:
     command's cell or status changes, and ``mode`` and ``armed`` events when the state's do.
     """
 
-    def __init__(self, path: str | Path, table: GainTable, *, period_s: float,
+    def __init__(self, path: str | Path, table: GainTable, *, controller: ControllerConfig,
                  metadata: Mapping[str, object] | None = None, gains_json: bytes | None = None,
                  mission_yaml: bytes | None = None,
                  world_cells: Sequence[Sequence[Sequence[float]]] | None = None,
                  world_goal: Sequence[float] | None = None,
-                 hysteresis_m: float = HYSTERESIS_M, goal_tolerance_m: float = GOAL_TOLERANCE_M,
                  kind: Literal["fly", "sim"] = "fly", start_ns: int | None = None,
                  clock: Callable[[], int] = time.time_ns,
                  flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
@@ -606,7 +606,7 @@ class Recorder:
             raise LogError(str(self.path), f"cannot write the flight log: "
                            f"{e.strerror or e}") from None
         try:
-            self._open(table, period_s, hysteresis_m, goal_tolerance_m, kind, metadata,
+            self._open(table, controller, kind, metadata,
                        gains_json, mission_yaml, world_cells, world_goal)
         except OSError as e:
             self._file.close()
@@ -614,8 +614,8 @@ class Recorder:
                            f"{e.strerror or e}") from None
         atexit.register(self._at_exit)
 
-    def _open(self, table: GainTable, period_s: float, hysteresis_m: float,
-              goal_tolerance_m: float, kind: str, metadata: Mapping[str, object] | None,
+    def _open(self, table: GainTable, controller: ControllerConfig, kind: str,
+              metadata: Mapping[str, object] | None,
               gains_json: bytes | None, mission_yaml: bytes | None,
               world_cells: Sequence[Sequence[Sequence[float]]] | None,
               world_goal: Sequence[float] | None) -> None:
@@ -630,9 +630,7 @@ class Recorder:
         t0 = self.start_ns
         meta = {"format": FORMAT, "kind": kind, "lpmav_version": __version__,
                 "mission": table.mission, "order": str(table.order),
-                "period_s": repr(float(period_s)), "hysteresis_m": repr(float(hysteresis_m)),
-                "goal_tolerance_m": repr(float(goal_tolerance_m)),
-                "start_time_ns": str(t0), "start_time": iso_time(t0)}
+                **controller.metadata(), "start_time_ns": str(t0), "start_time": iso_time(t0)}
         meta.update({k: str(v) for k, v in (metadata or {}).items()})
         w.add_metadata("lpmav", meta)
         w.add_attachment(t0, t0, "gains.json", "application/json",

@@ -28,7 +28,7 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from . import recorder as L
-from ..onboard.control import Command, Controller
+from ..onboard.control import Command, Controller, ControllerConfig
 from ..errors import GainsError, LogError
 from ..gains import GainTable, from_dict
 from ..polygon import Point
@@ -408,7 +408,7 @@ def summarize(flight: FlightLog, *, dropout_s: float | None = None) -> Summary:
     ``dropout_s``: a needed landmark unheard longer than this is a dropout (default: the
     ``fix_timeout_s`` metadata, else max(0.5 s, 3 periods)).
     """
-    period = float(flight.meta("period_s") or 0.05)
+    period = controller_config(flight).period_s
     if dropout_s is None:
         dropout_s = float(flight.meta("fix_timeout_s") or max(0.5, 3 * period))
     groups = by_run(flight)
@@ -632,6 +632,15 @@ class CheckResult:
         return self.largest.difference if self.largest is not None else 0.0
 
 
+def controller_config(flight: FlightLog) -> ControllerConfig:
+    """The settings of the Controller that flew (its ``config``, recorded in the metadata); a
+    log from before a setting existed has no key for it: the setting's default, as then."""
+    try:
+        return ControllerConfig.from_metadata(flight.meta)
+    except ValueError as e:
+        raise LogError(flight.source, f"metadata lpmav: bad controller settings: {e}") from None
+
+
 _FIELDS = ("cell", "status", "velocity", "accel", "u", "exit_distance_m")
 
 
@@ -640,9 +649,7 @@ def check(flight: FlightLog) -> CheckResult:
     table = flight.table
     if table is None:
         raise LogError(flight.source, "no gain table stored in the log (gains.json): cannot check")
-    params = {k: float(flight.meta(k) or d) for k, d in
-              (("period_s", 0.05), ("hysteresis_m", 0.1), ("goal_tolerance_m", 0.1),
-                                     ("response_time_s", 0.0))}
+    config = controller_config(flight)
     controllers: dict[int, Controller] = {}
     first_t: dict[int, int] = {}
     steps = differing = 0
@@ -650,10 +657,7 @@ def check(flight: FlightLog) -> CheckResult:
     for rec in flight.controls:
         ctl = controllers.get(rec.run)
         if ctl is None:
-            ctl = controllers[rec.run] = Controller(table, params["period_s"],
-                                                    hysteresis_m=params["hysteresis_m"],
-                                                    goal_tolerance_m=params["goal_tolerance_m"],
-                                                    response_time_s=params["response_time_s"])
+            ctl = controllers[rec.run] = Controller(table, config=config)
             first_t[rec.run] = rec.t_ns
         if rec.reset:
             ctl.reset()

@@ -23,8 +23,8 @@ or no velocity, the law is the certified one exactly.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
 from typing import Literal
 
 from ..gains import FaceExit, GainTable, GoalObjective
@@ -72,34 +72,83 @@ class _Cell:
     g: tuple[float, float, float, float]  # G = sum_j K1_j (row-major): u(p) = a - G p
 
 
-class Controller:
-    """The per-cell output-feedback law of a gain table (interfaces.md).
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """The controller's settings, one owner for each: ``fly``, ``sim`` and the recorder read them
+    from ``Controller.config``, and ``lpmav replay --check`` rebuilds them from a log's metadata.
 
-    Parameters
-    ----------
-    table : the gain table.
-    period_s : control period; order 2 commands ``velocity + u * period_s``.
+    period_s : control period (s); order 2 commands ``velocity + u * period_s``.
     hysteresis_m : how far outside a cell (across a non-exit face) the vehicle may be before the
         controller looks for another cell.
-    goal_tolerance_m : distance to the goal under which the status is "goal".
+    goal_tolerance_m : distance to the goal under which the status is "goal" (``fly`` and ``sim``
+        judge "goal reached" against it too).
     response_time_s : order 1: the vehicle's velocity time constant tau (s); the command gets the
         lag compensation ``-tau G v`` when ``step`` is given the velocity (module docstring).
         0 (the default): the certified law as it is.
+
+    >>> c = ControllerConfig(period_s=0.1, response_time_s=0.7)
+    >>> ControllerConfig.from_metadata(c.metadata().get) == c
+    True
+    >>> ControllerConfig.from_metadata({"period_s": "0.02"}.get)  # a log from before a setting
+    ControllerConfig(period_s=0.02, hysteresis_m=0.1, goal_tolerance_m=0.1, response_time_s=0.0)
     """
 
-    def __init__(self, table: GainTable, period_s: float = 0.05, *,
-                 hysteresis_m: float = HYSTERESIS_M,
-                 goal_tolerance_m: float = GOAL_TOLERANCE_M,
-                 response_time_s: float = 0.0) -> None:
-        if not period_s > 0:
+    period_s: float = 0.05
+    hysteresis_m: float = HYSTERESIS_M
+    goal_tolerance_m: float = GOAL_TOLERANCE_M
+    response_time_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, float(getattr(self, f.name)))
+        if not self.period_s > 0:
             raise ValueError("period_s must be > 0")
-        if not response_time_s >= 0:
+        if not self.response_time_s >= 0:
             raise ValueError("response_time_s must be >= 0")
-        self.response_time_s = float(response_time_s)
+        if not self.hysteresis_m >= 0:
+            raise ValueError("hysteresis_m must be >= 0")
+        if not self.goal_tolerance_m >= 0:
+            raise ValueError("goal_tolerance_m must be >= 0")
+
+    def uses_velocity(self, order: int) -> bool:
+        """Whether ``step`` takes the velocity: order 2, or order 1 with lag compensation."""
+        return order == 2 or self.response_time_s > 0
+
+    def metadata(self) -> dict[str, str]:
+        """Every setting as a string that reads back exactly (a log's ``lpmav`` metadata)."""
+        return {f.name: repr(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_metadata(cls, get: Callable[[str], str | None]) -> ControllerConfig:
+        """The settings a log recorded (``get(name)``: its metadata value, None when missing);
+        a setting a log does not have (recorded before it existed) takes its default."""
+        return cls(**{f.name: float(v) for f in fields(cls) if (v := get(f.name))})
+
+
+class Controller:
+    """The per-cell output-feedback law of a gain table (interfaces.md).
+
+    ``Controller(table, period_s=0.05)``: the settings from keywords (``ControllerConfig``'s
+    names and defaults), or all at once as ``config=``; they are ``controller.config`` after.
+    """
+
+    def __init__(self, table: GainTable, period_s: float | None = None, *,
+                 hysteresis_m: float | None = None, goal_tolerance_m: float | None = None,
+                 response_time_s: float | None = None,
+                 config: ControllerConfig | None = None) -> None:
+        given = {k: v for k, v in (("period_s", period_s), ("hysteresis_m", hysteresis_m),
+                                   ("goal_tolerance_m", goal_tolerance_m),
+                                   ("response_time_s", response_time_s)) if v is not None}
+        if config is not None and given:
+            raise TypeError(f"Controller: give config= or {', '.join(given)}, not both")
+        self.config = config if config is not None else ControllerConfig(**given)
         self.table = table
-        self.period_s = float(period_s)
-        self.hysteresis_m = float(hysteresis_m)
-        self.goal_tolerance_m = float(goal_tolerance_m)
+        # the hot path's copies of the config (read-only)
+        cfg = self.config
+        self.period_s, self.hysteresis_m = cfg.period_s, cfg.hysteresis_m
+        self.goal_tolerance_m, self.response_time_s = cfg.goal_tolerance_m, cfg.response_time_s
+        #: whether ``step`` takes the velocity (``ControllerConfig.uses_velocity``)
+        self.uses_velocity = cfg.uses_velocity(table.order)
         self.order = table.order
         self.u_max = table.params.u_max
         self.v_max = table.params.v_max if table.params.v_max is not None else math.inf

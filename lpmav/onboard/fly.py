@@ -32,7 +32,7 @@ from typing import Any, Literal, Protocol
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from . import frames
-from .control import Command, Controller
+from .control import Command, Controller, ControllerConfig
 from .approach import FinalApproach
 from .autopilot import SETPOINT_TIMEOUT_PARAM, Aborted, Outcome, Sequences
 from .fixgate import FixGate, GateOptions
@@ -70,7 +70,7 @@ class FlyOptions:
     takeoff_timeout_s: float = 60.0
     goal_hold_s: float = 1.0
     goal_speed_m_s: float = 0.15
-    goal_tolerance_m: float | None = None  # "goal reached" within this (None: the Controller's)
+    goal_tolerance_m: float | None = None  # "goal reached" within this (None: the default)
     pilot_wait_s: float = 120.0
     land_timeout_s: float = 60.0
     start_attempts: int = 10  # mode and takeoff requests before giving up (a lossy link)
@@ -79,6 +79,13 @@ class FlyOptions:
     on_stall: Literal["hold", "land", "continue"] = "hold"  # lpmav.onboard.watchdog
     stall_patience_s: float = 10.0  # hold after a stall this long, then abort
     response_time_s: float = 0.0  # order 1: the lag compensation (lpmav.onboard.control)
+
+    def controller_config(self) -> ControllerConfig:
+        """The flight's Controller settings: its period is the loop's; the loop reads them back
+        from ``Flight.ctl.config`` (and the recorder is given the same)."""
+        return ControllerConfig(period_s=1.0 / self.rate_hz, response_time_s=self.response_time_s,
+                                **({} if self.goal_tolerance_m is None
+                                   else {"goal_tolerance_m": self.goal_tolerance_m}))
 
 
 #: The loop's phase lock: ticks drift toward PHASE_LAG_S after the newest fix's arrival, by at
@@ -148,8 +155,8 @@ class Flight(Sequences):
                  status: Say | None = None, recorder: Recorder | None = None) -> None:
         self.table, self.link, self.o = table, link, options
         self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
-        self.period_s = 1.0 / options.rate_hz
-        self.ctl = Controller(table, self.period_s, response_time_s=options.response_time_s)
+        self.ctl = Controller(table, config=options.controller_config())
+        self.period_s = self.ctl.config.period_s
         self.vehicle = Vehicle(sysid=options.sysid, compid=options.compid,
                                fix_source=options.fix_source,
                                our_ids=(link.mav.srcSystem, link.mav.srcComponent))
@@ -249,7 +256,7 @@ class Flight(Sequences):
         period = self.period_s
         next_t = self.clock()
         lost_since: float | None = None
-        goal = _GoalWatch(self.o.goal_hold_s, self.o.goal_tolerance_m or self.ctl.goal_tolerance_m,
+        goal = _GoalWatch(self.o.goal_hold_s, self.ctl.config.goal_tolerance_m,
                           self.o.goal_speed_m_s)
         laps = LapCounter(self._cycle)
         last_cell: int | None = None
@@ -277,7 +284,7 @@ class Flight(Sequences):
             fixes, ages = self._fresh_fixes(now)
             velocity = self._velocity(now)
             blind = self.table.order == 2 and velocity is None
-            give_v = self.table.order == 2 or self.ctl.response_time_s > 0
+            give_v = self.ctl.uses_velocity
             if blind:  # no fresh velocity telemetry: the order-2 law cannot run, hover
                 cmd = Command((0.0, 0.0), None, self.ctl.cell, "stale", (0.0, 0.0), None)
             else:
@@ -620,8 +627,7 @@ class Flight(Sequences):
             return
         t = time.time_ns()
         self.rec.fixes(t, fixes, ages)
-        give_v = self.table.order == 2 or self.ctl.response_time_s > 0
-        self.rec.control(t, fixes, velocity if give_v else None, cmd, sent,
+        self.rec.control(t, fixes, velocity if self.ctl.uses_velocity else None, cmd, sent,
                          target=target)
         if check is not None:
             self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks,

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import shapely
 
-from ..onboard.control import Command, Controller
+from ..onboard.control import GOAL_TOLERANCE_M, Command, Controller, ControllerConfig
 from ..onboard.laps import LapCounter
 from ..errors import MissionError
 from ..gains import GainTable, GoalObjective, PatrolObjective
@@ -225,18 +225,25 @@ class SimOptions:
     """Control period (s), time limit (s), fix noise (m, std per axis), goal tolerance (m).
 
     ``lag_s``: order 1, the vehicle's velocity time constant (0: ideal, velocity = command).
-    ``response_time_s``: the Controller's lag compensation (``Controller(response_time_s=)``).
+    ``response_time_s``: the Controller's lag compensation (``ControllerConfig``).
+    ``period_s``, ``goal_tolerance_m`` and ``response_time_s`` make the simulated Controller's
+    config (``controller_config``); the simulation reads them back from the controller.
     """
 
     period_s: float = 0.05
     t_max_s: float = 300.0
     noise_m: float = 0.0
-    goal_tolerance_m: float = 0.1
+    goal_tolerance_m: float = GOAL_TOLERANCE_M
     settle_s: float = 1.0
     seed: int = 0
     laps: int = 1
     lag_s: float = 0.0
     response_time_s: float = 0.0
+
+    def controller_config(self) -> ControllerConfig:
+        """The simulated Controller's settings."""
+        return ControllerConfig(period_s=self.period_s, goal_tolerance_m=self.goal_tolerance_m,
+                                response_time_s=self.response_time_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,18 +256,17 @@ class _Prepared:
     walls: shapely.Geometry
 
 
-_last: tuple[GainTable, World, tuple[float, float, float], _Prepared] | None = None
+_last: tuple[GainTable, World, ControllerConfig, _Prepared] | None = None
 
 
 def _prepared(table: GainTable, world: World, options: SimOptions) -> _Prepared:
     """The shared parts for this table, world and options; the last ones are kept (by identity:
     ``simulate_many`` and ``lpmav sim`` call ``simulate`` once per start with the same objects)."""
     global _last
-    key = (options.period_s, options.goal_tolerance_m, options.response_time_s)
+    key = options.controller_config()
     if _last is not None and _last[0] is table and _last[1] is world and _last[2] == key:
         return _last[3]
-    ctl = Controller(table, options.period_s, goal_tolerance_m=options.goal_tolerance_m,
-                     response_time_s=options.response_time_s)
+    ctl = Controller(table, config=key)
     L = world.landmarks
     visible = tuple(tuple((i, L[i][0], L[i][1]) for i in ids) for ids in _visibility(table))
     free = free_space(world)
@@ -279,10 +285,10 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
     uniform, sigma = rng.random, options.noise_m
     visible = prep.visible
     polys = world.cells
-    dt = options.period_s
+    dt, tolerance = ctl.config.period_s, ctl.config.goal_tolerance_m
     lag = options.lag_s if table.order == 1 else 0.0
     decay = math.exp(-dt / lag) if lag > 0 else 0.0  # exact first-order lag over one period
-    give_v = table.order == 2 or options.response_time_s > 0
+    give_v = ctl.uses_velocity
     p = [float(start[0]), float(start[1])]
     v = [0.0, 0.0]
     true_cell = _true_cell(polys, p, None, table)
@@ -333,7 +339,7 @@ def simulate(table: GainTable, world: World, start: Point, options: SimOptions =
             outcome = "left the free space"
             break
         if world.goal is not None:
-            near = math.dist(p, world.goal) <= options.goal_tolerance_m and math.hypot(*v) < 0.05
+            near = math.dist(p, world.goal) <= tolerance and math.hypot(*v) < 0.05
             if near and settled_since is None:
                 settled_since = t
             elif not near:

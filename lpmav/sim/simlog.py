@@ -56,22 +56,21 @@ def record_sim(path: str | Path, table: GainTable, world: World, runs: Sequence[
     cannot be written.
     """
     start_ns = clock()
-    rec = Recorder(path, table, period_s=options.period_s, kind="sim",
-                   goal_tolerance_m=options.goal_tolerance_m, world_cells=world.cells,
+    config = options.controller_config()  # what simulate's Controller is built from
+    rec = Recorder(path, table, controller=config, kind="sim", world_cells=world.cells,
                    world_goal=world.goal, start_ns=start_ns, clock=time.monotonic_ns,
                    metadata={"lpmav_version": __version__, "link": "sim", "autopilot": "sim",
                              "command_line": " ".join(argv), "world": world.name,
                              "runs": len(runs), "noise_m": options.noise_m,
                              "seed": options.seed, "t_max_s": options.t_max_s,
-                             "lag_s": options.lag_s,
-                             "response_time_s": repr(float(options.response_time_s))})
+                             "lag_s": options.lag_s})
     t_ns = start_ns
     ok = 0
     try:
         for i, run in enumerate(runs):
             recorded = _recorded(table, world, run, options, i)
             t_ns = _write_run(rec, i, recorded, t_ns, table.params.altitude,
-                              velocity_input=table.order == 2 or options.response_time_s > 0)
+                              velocity_input=config.uses_velocity(table.order))
             ok += run.success
             t_ns += int(RUN_GAP_S * 1e9)
             if progress is not None:
