@@ -707,6 +707,7 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
     from .plan.planner import PlanResult
     assert isinstance(result, PlanResult)
     t, cells, p = result.timings, result.table.cells, result.table.params
+    r = p.rates
     walls = [c.margins.wall_m for c in cells if c.margins and c.margins.wall_m is not None]
     exits = [(c.margins.exit_time_s, c.id) for c in cells
              if c.margins and c.margins.exit_time_s]
@@ -717,12 +718,12 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
           f"(decompose {t.decompose_s:.2f}, route {t.route_s:.2f}, LPs {t.lp_s:.2f} of which "
           f"HiGHS {t.highs_s:.2f}; slowest cell {t.worst_cell} {1000 * t.worst_cell_s:.1f} ms"
           f"{passes})")
-    if p.objective == "progress":
+    if r.objective == "progress":
         print(f"objective: progress (lp.md: fastest certified progress first, then keep at "
-              f"least {p.progress_share:g} of it and maximise the wall margins)")
+              f"least {r.progress_share:g} of it and maximise the wall margins)")
     else:
-        print(f"objective: weighted (lp.md: min w_b sum S_b + w_l S_l, w_b = {p.w_b:g}, "
-              f"w_l = {p.w_l:g})")
+        print(f"objective: weighted (lp.md: min w_b sum S_b + w_l S_l, w_b = {r.w_b:g}, "
+              f"w_l = {r.w_l:g})")
     if exits:
         longest, slow = max(exits)
         print(f"slowest certified exit: {longest:.1f} s to leave cell {slow}")
@@ -732,7 +733,7 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
     if shares:
         share, cell = min(shares)
         print(f"smallest progress share S_l / S_l*: {share:.2f} (cell {cell}; at least "
-              f"{p.progress_share:g} asked)")
+              f"{r.progress_share:g} asked)")
     elif moving:
         weakest = max(moving, key=lambda c: c.S_l)
         print(f"weakest progress: S_l = {weakest.S_l:.3g} (cell {weakest.id}; the floor is "
@@ -745,9 +746,9 @@ def _plan_report(result: object, out: Path, elapsed: float, args: argparse.Names
                 and c.margins.wall_m < 5e-4]
         if zero:
             ids = ", ".join(map(str, zero[:10])) + (", ..." if len(zero) > 10 else "")
-            what = ("stage B left them no barrier margin" if p.objective == "progress"
+            what = ("stage B left them no barrier margin" if r.objective == "progress"
                     else "the weighted optimum spent their barrier margin on progress")
-            raise_it = ("a lower controller.progress_share" if p.objective == "progress"
+            raise_it = ("a lower controller.progress_share" if r.objective == "progress"
                         else "a lower controller.w_l (or objective: progress)")
             print(f"  0 m in {len(zero)} cell(s) ({ids}): there the barriers are certified "
                   f"only for exact landmark positions ({what}); the clearance band "

@@ -13,6 +13,7 @@ from typing import Any
 
 from .errors import GainsError
 from .polygon import Point, convex, signed_area
+from .rates import Rates
 
 FORMAT = 1
 Matrix = tuple[tuple[float, ...], ...]
@@ -55,23 +56,14 @@ TableObjective = GoalObjective | PatrolObjective
 
 @dataclass(frozen=True, slots=True)
 class Params:
-    """The LP's rates, objective and weights, and the limits the loop enforces (m, m/s, m/s^2).
+    """The LP's rates, objective and weights (``lpmav.rates.Rates``: the mission's, as planned),
+    and the limits the loop enforces (m, m/s, m/s^2)."""
 
-    ``objective`` "progress" or "weighted" (lp.md); ``w_b``/``w_l`` are None in progress mode,
-    ``progress_share`` None in weighted mode (gains.md).
-    """
-
-    c_b: tuple[float, ...]
-    c_v: tuple[float, ...]
-    c_dyn: float
-    w_b: float | None
-    w_l: float | None
+    rates: Rates
     u_max: float
     v_max: float | None
     altitude: float
     clearance: float
-    objective: str = "weighted"
-    progress_share: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,6 +183,7 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 def to_dict(table: GainTable) -> dict[str, Any]:
     """The JSON-ready form of gains.md (pure)."""
     p = table.params
+    r = p.rates
     objective: dict[str, Any] = (
         {"goal": list(table.objective.point)} if isinstance(table.objective, GoalObjective)
         else {"patrol": list(table.objective.cycle)})
@@ -199,9 +192,9 @@ def to_dict(table: GainTable) -> dict[str, Any]:
         "mission": table.mission,
         "frame": table.frame,
         "order": table.order,
-        "params": {"c_b": list(p.c_b), "c_v": list(p.c_v), "c_dyn": p.c_dyn,
-                   "objective": p.objective, "progress_share": p.progress_share, "w_b": p.w_b,
-                   "w_l": p.w_l, "u_max": p.u_max, "v_max": p.v_max, "altitude": p.altitude,
+        "params": {"c_b": list(r.c_b), "c_v": list(r.c_v), "c_dyn": r.c_dyn,
+                   "objective": r.objective, "progress_share": r.progress_share, "w_b": r.w_b,
+                   "w_l": r.w_l, "u_max": p.u_max, "v_max": p.v_max, "altitude": p.altitude,
                    "clearance": p.clearance},
         "objective": objective,
         "landmarks": [list(q) for q in table.landmarks],
@@ -365,10 +358,10 @@ def _params(rd: _Reader, p: Mapping[str, Any], order: int) -> Params:
             raise rd.fail("params.progress_share", "expected a share in (0, 1]")
     elif p.get("progress_share") is not None:
         raise rd.fail("params.progress_share", "expected null with objective 'weighted'")
-    return Params(c_b=rates("c_b"), c_v=rates("c_v"),
-                  c_dyn=rd.number(p.get("c_dyn", 1.0), "params.c_dyn", positive=True),
-                  w_b=weight("w_b"), w_l=weight("w_l"), objective=objective,
-                  progress_share=share,
+    return Params(rates=Rates(c_b=rates("c_b"), c_v=rates("c_v"),
+                              c_dyn=rd.number(p.get("c_dyn", 1.0), "params.c_dyn", positive=True),
+                              w_b=weight("w_b"), w_l=weight("w_l"), objective=objective,
+                              progress_share=share),
                   u_max=rd.number(rd.key(p, "u_max", "params"), "params.u_max", positive=True),
                   v_max=v_max,
                   altitude=rd.number(p.get("altitude", 1.5), "params.altitude", positive=True),

@@ -20,6 +20,7 @@ from typing import Any
 import yaml
 
 from .errors import MissionError
+from .rates import DEFAULT_PROGRESS_SHARE, Rates
 from .polygon import Point, Polygon, signed_area
 
 #: Bounds on what a file may ask for; beyond them planning would take minutes or gigabytes.
@@ -75,21 +76,6 @@ class Vehicle:
 
 
 @dataclass(frozen=True, slots=True)
-class ControllerParams:
-    """Rates, objective and weights of the per-cell LP (lp.md). ``c_b``/``c_v`` have one entry
-    per order. ``objective`` is "progress" or "weighted"; ``w_b``/``w_l`` are used only by
-    "weighted" (1.0 each by default), ``progress_share`` only by "progress"."""
-
-    c_b: tuple[float, ...]
-    c_v: tuple[float, ...]
-    c_dyn: float
-    w_b: float
-    w_l: float
-    objective: str = "weighted"
-    progress_share: float = 0.5
-
-
-@dataclass(frozen=True, slots=True)
 class Mission:
     """A checked mission. ``cells`` is None for ``cells: auto``; explicit cells are as in the file."""
 
@@ -100,7 +86,7 @@ class Mission:
     max_cell_size: float | None
     objective: Objective
     vehicle: Vehicle
-    controller: ControllerParams
+    controller: Rates
     source: str = ""
 
 
@@ -110,8 +96,6 @@ _OBJECTIVE_KEYS = ("goal", "patrol", "patrol_cells")
 _VEHICLE_KEYS = ("order", "max_speed", "max_accel", "altitude", "clearance")
 _CONTROLLER_KEYS = ("c_b", "c_v", "c_dyn", "objective", "progress_share", "w_b", "w_l")
 OBJECTIVES = ("progress", "weighted")
-#: lp.md: progress mode keeps at least this share of each cell's best progress by default.
-DEFAULT_PROGRESS_SHARE = 0.5
 _DEFAULT_RATES = {1: ((0.5,), (0.1,)), 2: ((0.5, 1.0), (0.05, 1.0))}
 
 
@@ -451,7 +435,7 @@ def _rates(value: object, order: int, at: str, source: str) -> tuple[float, ...]
                  for i, v in enumerate(seq))
 
 
-def _controller(value: object, order: int, source: str) -> ControllerParams:
+def _controller(value: object, order: int, source: str) -> Rates:
     table = _mapping(value if value is not None else {}, "controller", source)
     _reject_unknown(table, _CONTROLLER_KEYS, "controller", source)
     c_b0, c_v0 = _DEFAULT_RATES[order]
@@ -473,8 +457,10 @@ def _controller(value: object, order: int, source: str) -> ControllerParams:
         if not 0 < share <= 1:
             raise MissionError(source, "controller.progress_share",
                                f"expected a share in (0, 1], got {share:g}")
-    return ControllerParams(c_b=c_b, c_v=c_v, objective=objective, progress_share=share,
-                            **scalars)
+    weighted = objective == "weighted"
+    return Rates(c_b=c_b, c_v=c_v, c_dyn=scalars["c_dyn"],
+                 w_b=scalars["w_b"] if weighted else None, w_l=scalars["w_l"] if weighted else None,
+                 objective=objective, progress_share=None if weighted else share)
 
 
 def _lp_objective(table: Mapping[str, object], source: str) -> str:

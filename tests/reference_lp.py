@@ -67,8 +67,8 @@ def spec_rows(cell: Any, params: Any) -> list[Row]:
     V = np.asarray(cell.vertices, dtype=float)
     N, beta = _normals(V)
     order, cl = params.order, params.clearance
-    c0 = params.c_b[0]
-    c1 = params.c_b[1] if order == 2 else 0.0
+    c0 = params.rates.c_b[0]
+    c1 = params.rates.c_b[1] if order == 2 else 0.0
     rows: list[Row] = []
 
     def vel(x: np.ndarray) -> np.ndarray:
@@ -96,11 +96,11 @@ def spec_rows(cell: Any, params: Any) -> list[Row]:
     if order == 2:
         for i, s in ((0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)):
             def velocity(x: np.ndarray, u: np.ndarray, i: int = i, s: float = s) -> float:
-                return -s * u[i] + params.c_dyn * (params.v_max - s * x[2 + i])
+                return -s * u[i] + params.rates.c_dyn * (params.v_max - s * x[2 + i])
             rows.append(Row("velocity", "ge", len(rows), velocity))
     z, p0 = lyapunov(V, cell.exit_face, cell.goal_vertex)
-    cv0 = params.c_v[0]
-    cv1 = params.c_v[1] if order == 2 else 0.0
+    cv0 = params.rates.c_v[0]
+    cv1 = params.rates.c_v[1] if order == 2 else 0.0
 
     def clf(x: np.ndarray, u: np.ndarray) -> float:
         return z @ u + cv0 * (z @ (x[:2] - p0)) + cv1 * (z @ vel(x))
@@ -165,8 +165,8 @@ class RefSolution:
 
 def _objective_mode(params: Any) -> tuple[str, float]:
     """lp.md "The LP": the objective ("weighted" when the params do not say) and the share."""
-    mode = getattr(params, "objective", None) or "weighted"
-    share = getattr(params, "progress_share", None)
+    mode = getattr(params.rates, "objective", None) or "weighted"
+    share = getattr(params.rates, "progress_share", None)
     return mode, 0.5 if share is None else float(share)
 
 
@@ -174,9 +174,9 @@ def vertex_lp(cell: Any, params: Any, *, fix_objective: float | None = None,
               l1_tol: float = 1e-9) -> RefSolution:
     """Solve lp.md's LP with "for all x in X" replaced by "at every vertex of X" (scipy HiGHS).
 
-    ``params.objective`` "weighted" (the default): minimise ``w_b sum S_b + w_l S_l``.
+    ``params.rates.objective`` "weighted" (the default): minimise ``w_b sum S_b + w_l S_l``.
     "progress": stage A minimises ``S_l`` (optimum ``S_l*``), stage B keeps ``S_l <= s S_l*``
-    (``s = params.progress_share``) and minimises ``sum S_b``; each stage a separate LP here.
+    (``s = params.rates.progress_share``) and minimises ``sum S_b``; each stage a separate LP.
     With ``fix_objective``, instead minimise sum |K1_ij| subject to the last objective staying
     within ``l1_tol * max(1, |fix_objective|)`` of it (and, progress, ``S_l <= s S_l*``):
     lp.md's recommended last stage.
@@ -254,7 +254,7 @@ def vertex_lp(cell: Any, params: Any, *, fix_objective: float | None = None,
     else:
         for r in rows:
             if r.slack is not None:
-                cost[n_theta + r.slack] = params.w_l if r.slack == clf else params.w_b
+                cost[n_theta + r.slack] = params.rates.w_l if r.slack == clf else params.rates.w_b
     if fix_objective is not None:
         A, b = A + [cost.copy()], b + [fix_objective + l1_tol * max(1.0, abs(fix_objective))]
         cost = np.zeros(n)

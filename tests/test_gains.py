@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from lpmav import gains, mission
 from lpmav.plan import planner as plan
 from lpmav.errors import GainsError
+from lpmav.rates import Rates
 from lpmav.gains import (
     CellGains,
     CellMargins,
@@ -64,13 +65,16 @@ def tables(draw: st.DrawFn) -> GainTable:
             progress_best=draw(st.one_of(st.none(), finite))))
     rates = st.tuples(*[positive] * order)
     progress = draw(st.booleans())  # gains.md: weights in weighted mode, a share in progress
-    params = Params(c_b=draw(rates), c_v=draw(rates), c_dyn=draw(positive),
-                    w_b=None if progress else draw(positive),
-                    w_l=None if progress else draw(positive), u_max=draw(positive),
-                    v_max=draw(positive) if order == 2 else draw(st.one_of(st.none(), positive)),
-                    altitude=draw(positive), clearance=draw(st.floats(0, 10)),
-                    objective="progress" if progress else "weighted",
-                    progress_share=draw(st.floats(0.01, 1.0)) if progress else None)
+    c_b, c_v, c_dyn = draw(rates), draw(rates), draw(positive)
+    w_b = None if progress else draw(positive)
+    w_l = None if progress else draw(positive)
+    limits = dict(u_max=draw(positive),
+                  v_max=draw(positive) if order == 2 else draw(st.one_of(st.none(), positive)),
+                  altitude=draw(positive), clearance=draw(st.floats(0, 10)))
+    params = Params(rates=Rates(c_b=c_b, c_v=c_v, c_dyn=c_dyn, w_b=w_b, w_l=w_l,
+                                objective="progress" if progress else "weighted",
+                                progress_share=draw(st.floats(0.01, 1.0)) if progress else None),
+                    **limits)
     objective: Any = (GoalObjective(goal) if draw(st.booleans()) or n < 2
                       else PatrolObjective(tuple(range(n))))
     return GainTable(mission=draw(st.text(max_size=12)), frame="enu", order=order, params=params,
@@ -250,4 +254,4 @@ def test_a_table_without_objective_reads_as_weighted(planned):
     d["params"].pop("progress_share")
     d["params"].update(w_b=1.0, w_l=5.0)
     table = gains.from_dict(d)
-    assert table.params.objective == "weighted" and table.params.progress_share is None
+    assert table.params.rates.objective == "weighted" and table.params.rates.progress_share is None

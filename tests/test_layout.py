@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("lpmav.errors",),
     ("lpmav.polygon",),
+    ("lpmav.rates",),
     ("lpmav.mission",),
     ("lpmav.gains",),
     ("lpmav.plan", "lpmav.onboard"),

@@ -2,6 +2,7 @@
 certificate: the returned gains meet every constraint at every vertex of the state polytope."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 from lpmav.errors import CellInfeasible
 from lpmav.plan.lp import CellSpec, LpParams
 from lpmav.plan.planner import solve_cell
+from lpmav.rates import Rates
 
 SETTINGS = settings(max_examples=80, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -87,12 +89,12 @@ def lp_cases(draw: st.DrawFn, order: int, *, goal: bool | None = None,
         # (see test_order2_goal_cell_needs_equal_velocity_rates)
         c_v = (c_v[0], c_b[1])
     cl = draw(st.sampled_from([0.0, 0.0, 0.02, 0.1, 0.3])) if clearance else 0.0
-    params = LpParams(order=order, c_b=c_b, c_v=c_v, c_dyn=draw(st.floats(0.2, 2.0)),
-                      w_b=draw(st.floats(0.1, 5.0)), w_l=draw(st.floats(0.1, 5.0)),
-                      u_max=draw(st.floats(0.5, 3.0)),
-                      v_max=draw(st.floats(0.3, 1.2)) if order == 2 else None, clearance=cl,
-                      objective=draw(st.sampled_from(["weighted", "progress"])),
-                      progress_share=draw(st.sampled_from([0.5, 0.5, 0.2, 1.0])))
+    rates = Rates(c_b=c_b, c_v=c_v, c_dyn=draw(st.floats(0.2, 2.0)),
+                  w_b=draw(st.floats(0.1, 5.0)), w_l=draw(st.floats(0.1, 5.0)),
+                  objective=draw(st.sampled_from(["weighted", "progress"])),
+                  progress_share=draw(st.sampled_from([0.5, 0.5, 0.2, 1.0])))
+    params = LpParams(order=order, rates=rates, u_max=draw(st.floats(0.5, 3.0)),
+                      v_max=draw(st.floats(0.3, 1.2)) if order == 2 else None, clearance=cl)
     return cell, params
 
 
@@ -118,13 +120,13 @@ def test_dual_optimum_equals_vertex_enumeration(order, data, spec_lp):
         f"lpmav {'infeasible' if sol is None else 'feasible'}, vertex LP {ref.status}"
     if sol is None:
         return
-    event(params.objective)
+    event(params.rates.objective)
     assert sol.lp_objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-8)
     assert sol.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-8)
-    if params.objective == "progress":  # lp.md: the optimum is the pair (S_l*, stage B's sum)
+    if params.rates.objective == "progress":  # lp.md: the optimum is (S_l*, stage B's sum)
         assert sol.progress_best == pytest.approx(ref.progress_best, rel=1e-7, abs=1e-8)
         # the last stages keep stage A's bound
-        assert sol.S_l <= params.progress_share * sol.progress_best + 1e-7
+        assert sol.S_l <= params.rates.progress_share * sol.progress_best + 1e-7
     else:
         assert sol.progress_best is None
 
@@ -141,8 +143,8 @@ def test_gains_meet_every_constraint_at_every_vertex(order, data, certificate):
     if sol is None:
         return
     certificate(cell, params, sol.K1, sol.K2, sol.S_b, sol.S_l)
-    expected = (sum(sol.S_b) if params.objective == "progress"
-                else params.w_b * sum(sol.S_b) + params.w_l * sol.S_l)
+    expected = (sum(sol.S_b) if params.rates.objective == "progress"
+                else params.rates.w_b * sum(sol.S_b) + params.rates.w_l * sol.S_l)
     assert sol.objective == pytest.approx(expected, rel=1e-12, abs=1e-12)
     assert len(sol.K1) == 2 and all(len(r) == 2 * len(cell.landmarks) for r in sol.K1)
     assert (len(sol.K2), len(sol.K2[0]) if sol.K2 else 0) == ((2, 2) if order == 2 else (0, 0))
@@ -155,12 +157,16 @@ def _rectangle(W: float, H: float) -> tuple[tuple[float, float], ...]:
 
 
 def _params(order: int = 1, **kw: object) -> LpParams:
-    base: dict[str, object] = dict(order=order, c_b=(0.5,) if order == 1 else (0.5, 1.0),
-                                   c_v=(0.1,) if order == 1 else (0.05, 1.0), c_dyn=1.0,
-                                   w_b=1.0, w_l=1.0, u_max=1.0,
-                                   v_max=None if order == 1 else 1.0, clearance=0.0)
-    base.update(kw)
-    return LpParams(**base)  # type: ignore[arg-type]
+    """Defaults for order ``order``; ``kw`` may set fields of the rates and of the limits."""
+    rates: dict[str, object] = dict(c_b=(0.5,) if order == 1 else (0.5, 1.0),
+                                    c_v=(0.1,) if order == 1 else (0.05, 1.0), c_dyn=1.0,
+                                    w_b=1.0, w_l=1.0)
+    limits: dict[str, object] = dict(u_max=1.0, v_max=None if order == 1 else 1.0,
+                                     clearance=0.0)
+    rate_keys = {f.name for f in dataclasses.fields(Rates)}
+    for k, v in kw.items():
+        (rates if k in rate_keys else limits)[k] = v
+    return LpParams(order=order, rates=Rates(**rates), **limits)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("W, H, c0, c_v, u_max, delta, w_b, w_l", [

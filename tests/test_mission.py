@@ -343,18 +343,19 @@ def test_infeasible_plan_keeps_an_existing_table(tmp_path, capsys, missions):
 
 
 @pytest.mark.parametrize("controller, objective, share, weights", [
-    (None, "progress", 0.5, (1.0, 1.0)),
-    ({}, "progress", 0.5, (1.0, 1.0)),
-    ({"c_v": 0.2}, "progress", 0.5, (1.0, 1.0)),
-    ({"progress_share": 0.8}, "progress", 0.8, (1.0, 1.0)),
-    ({"w_l": 5.0}, "weighted", 0.5, (1.0, 5.0)),
-    ({"w_b": 2.0}, "weighted", 0.5, (2.0, 1.0)),
-    ({"objective": "weighted"}, "weighted", 0.5, (1.0, 1.0)),
-    ({"objective": "progress", "progress_share": 1}, "progress", 1.0, (1.0, 1.0)),
+    (None, "progress", 0.5, (None, None)),
+    ({}, "progress", 0.5, (None, None)),
+    ({"c_v": 0.2}, "progress", 0.5, (None, None)),
+    ({"progress_share": 0.8}, "progress", 0.8, (None, None)),
+    ({"w_l": 5.0}, "weighted", None, (1.0, 5.0)),
+    ({"w_b": 2.0}, "weighted", None, (2.0, 1.0)),
+    ({"objective": "weighted"}, "weighted", None, (1.0, 1.0)),
+    ({"objective": "progress", "progress_share": 1}, "progress", 1.0, (None, None)),
 ])
 def test_default_objective_rule(controller, objective, share, weights, missions):
     """mission.md: weighted where w_b or w_l is given (missions written for the paper's LP keep
-    working), else progress; progress_share 0.5 by default."""
+    working), else progress; progress_share 0.5 by default. What an objective does not use is
+    None, as in a gain table (gains.md)."""
     data = missions.get("square")
     if controller is not None:
         data["controller"] = controller

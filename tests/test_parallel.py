@@ -9,6 +9,7 @@ from lpmav.errors import (CellInfeasible, GainsError, LogError, MapError, Missio
                           PlanInfeasible, SolverError)
 from lpmav.plan import parallel
 from lpmav.plan.lp import CellSolution, CellSpec, Infeasible, LpParams, solve_cells
+from lpmav.rates import Rates
 
 
 def _rectangle(w: float, h: float) -> tuple[tuple[float, float], ...]:
@@ -22,8 +23,8 @@ def _cell(w: float) -> CellSpec:
                     wall=(True, False, True, True))
 
 
-PARAMS = LpParams(order=1, c_b=(0.5,), c_v=(0.1,), c_dyn=1.0, w_b=1.0, w_l=1.0, u_max=1.0,
-                  v_max=None, clearance=0.0)
+PARAMS = LpParams(order=1, rates=Rates(c_b=(0.5,), c_v=(0.1,), c_dyn=1.0, w_b=1.0, w_l=1.0),
+                  u_max=1.0, v_max=None, clearance=0.0)
 
 
 def test_workers_give_the_outcomes_of_one_process() -> None:

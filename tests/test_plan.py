@@ -31,9 +31,8 @@ def lp_view(table: GainTable, cell: gains.CellGains) -> tuple[SimpleNamespace, S
         goal_vertex=cell.vertices.index(cell.exit.goal) if isinstance(cell.exit, GoalExit) else None,
         wall=tuple(j not in nbr for j in range(k)), corners=cell.corners)
     p = table.params
-    params = SimpleNamespace(order=table.order, c_b=p.c_b, c_v=p.c_v, c_dyn=p.c_dyn, w_b=p.w_b,
-                             w_l=p.w_l, u_max=p.u_max, v_max=p.v_max, clearance=p.clearance,
-                             objective=p.objective, progress_share=p.progress_share)
+    params = SimpleNamespace(order=table.order, rates=p.rates, u_max=p.u_max, v_max=p.v_max,
+                             clearance=p.clearance)
     return spec, params
 
 
@@ -46,9 +45,10 @@ def assert_table_certified(table: GainTable, certificate, spec_lp) -> None:  # t
         ref = spec_lp.vertex_lp(spec, params)
         assert ref.status == "optimal", f"cell {c.id}"
         assert c.objective == pytest.approx(ref.objective, rel=1e-7, abs=1e-8), f"cell {c.id}"
-        if table.params.objective == "progress":  # lp.md: the pair (S_l*, stage B's sum S_b)
+        if table.params.rates.objective == "progress":  # lp.md: the pair (S_l*, stage B's sum S_b)
             assert c.progress_best == pytest.approx(ref.progress_best, rel=1e-7, abs=1e-8)
-            assert c.S_l <= table.params.progress_share * c.progress_best + 1e-7, f"cell {c.id}"
+            share = table.params.rates.progress_share
+            assert c.S_l <= share * c.progress_best + 1e-7, f"cell {c.id}"
         else:
             assert c.progress_best is None
 

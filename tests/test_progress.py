@@ -38,7 +38,7 @@ def test_lroom_on_the_defaults_certifies_progress_and_flies_from_every_start(
     assert "objective: progress" in report and "smallest progress share S_l / S_l*: 0.50" in report
     assert "slowest certified exit:" in report
     table = gains.load(out)
-    assert table.params.objective == "progress" and table.params.w_l is None
+    assert table.params.rates.objective == "progress" and table.params.rates.w_l is None
     floor = -0.01 * table.params.u_max
     for c in table.cells:
         if isinstance(c.exit, FaceExit):
@@ -179,7 +179,7 @@ def test_progress_share_is_kept_and_tables_round_trip(tmp_path):
     out = tmp_path / "s1.gains.json"
     assert _plan(path, out, "-q") == 0
     table = gains.load(out)
-    assert table.params.progress_share == 1.0 and table.params.objective == "progress"
+    assert table.params.rates.progress_share == 1.0 and table.params.rates.objective == "progress"
     for c in table.cells:
         if isinstance(c.exit, FaceExit):
             assert c.S_l == pytest.approx(c.progress_best, rel=1e-6, abs=1e-9)

@@ -74,20 +74,20 @@ def solve_cell(cell: CellSpec, params: LpParams) -> Result:
     is_l = np.array([kd == "clf" for kd in rc.kind])
     l_col = int(rc.slack[is_l][0])
     problems = []
-    if params.objective == "progress":
+    if params.rates.objective == "progress":
         stage_a = cp.Problem(cp.Minimize(S[l_col]), cons)
         stage_a.solve(solver=cp.HIGHS)
         if stage_a.status != cp.OPTIMAL:
             raise RuntimeError(f"cvxpy stage A: {stage_a.status}")
         best = min(0.0, float(stage_a.value))
-        cons = cons + [S[l_col] <= params.progress_share * best
+        cons = cons + [S[l_col] <= params.rates.progress_share * best
                        + STAGE2_TOL * max(1.0, abs(best))]
         cost = np.ones(rc.n_slack)
         cost[l_col] = 0.0
         problems.append(stage_a)
     else:
-        cost = np.full(rc.n_slack, params.w_b)
-        cost[l_col] = params.w_l
+        cost = np.full(rc.n_slack, params.rates.w_b)
+        cost[l_col] = params.rates.w_l
     stage1 = cp.Problem(cp.Minimize(cost @ S), cons)
     stage1.solve(solver=cp.HIGHS)
     if stage1.status != cp.OPTIMAL:

@@ -118,7 +118,7 @@ class Sequences(ABC):
             self._event("link-cut", f"{param} not reported: the vehicle's behaviour on a link "
                         "cut is unknown", "warning")
             return
-        c0 = self.table.params.c_b[0]
+        c0 = self.table.params.rates.c_b[0]
         if self.table.order == 1 and c0 * timeout > 1.0:
             self._event("link-cut", f"{param} is {timeout:g} s: on a link cut the vehicle flies "
                         f"its last setpoint that long, which with c_b {c0:g} can cross the "

@@ -27,12 +27,14 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from ..errors import LpmavError, SolverError
 from .highs import L1Stage, Lp, ProgressStage, solve_then_l1
 from ..polygon import Point
+from ..rates import Rates
 
 #: A later stage may give up this much of an earlier stage's optimum, relative to
 #: max(1, |optimum|) (the L1 stage of the last objective, stage B of S_l*).
@@ -67,25 +69,40 @@ class CellSpec:
 
 @dataclass(frozen=True, slots=True)
 class LpParams:
-    """Rates, objective, weights and limits (lp.md). ``u_max``: m/s (order 1) or m/s^2 (order
-    2). ``objective`` "weighted" uses ``w_b``/``w_l``; "progress" uses ``progress_share``."""
+    """Rates, objective and weights (``rates``, the mission's) and limits (lp.md). ``u_max``: m/s
+    (order 1) or m/s^2 (order 2)."""
 
     order: int
-    c_b: tuple[float, ...]
-    c_v: tuple[float, ...]
-    c_dyn: float
-    w_b: float
-    w_l: float
+    rates: Rates
     u_max: float
     v_max: float | None
     clearance: float
-    objective: str = "weighted"
-    progress_share: float = 0.5
 
     @property
     def cost(self) -> tuple[float, float]:
         """(w_b, w_l) of the LP's first stage: progress mode's stage A is ``min S_l``."""
-        return (0.0, 1.0) if self.objective == "progress" else (self.w_b, self.w_l)
+        return (0.0, 1.0) if self.rates.objective == "progress" else self.weights
+
+    @property
+    def weights(self) -> tuple[float, float]:
+        """(w_b, w_l) of the weighted objective."""
+        w_b, w_l = self.rates.w_b, self.rates.w_l
+        if w_b is None or w_l is None:
+            raise ValueError("the weighted objective needs w_b and w_l")
+        return w_b, w_l
+
+    @property
+    def share(self) -> float | None:
+        """Progress mode: the share of the cell's best progress its gains keep; None weighted."""
+        if self.rates.objective != "progress":
+            return None
+        if self.rates.progress_share is None:
+            raise ValueError("the progress objective needs progress_share")
+        return self.rates.progress_share
+
+    def with_rates(self, **changes: Any) -> LpParams:
+        """These parameters with some of the rates' fields changed."""
+        return replace(self, rates=replace(self.rates, **changes))
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,8 +263,8 @@ def _rows(cells: Sequence[CellSpec], params: LpParams, shape: _Shape,
             cells = [centred(c) for c in cells]  # goal cells' exit_function, below
     wall = np.array([c.wall for c in cells], dtype=bool).reshape(B, k)
     N, beta = _faces(V)
-    c0 = params.c_b[0]
-    c1 = params.c_b[1] if params.order == 2 else 0.0
+    c0 = params.rates.c_b[0]
+    c1 = params.rates.c_b[1] if params.order == 2 else 0.0
     W, G, kk = np.zeros((B, R, 2)), np.zeros((B, R, n_x)), np.zeros((B, R))
     G1, k1 = np.zeros((B, R, n_x)), np.zeros((B, R))
     faces = shape.faces
@@ -278,13 +295,13 @@ def _rows(cells: Sequence[CellSpec], params: LpParams, shape: _Shape,
         for i in (0, 1):
             for s in (1.0, -1.0):
                 # -s u_i + c_dyn (v_max - s v_i) >= -S
-                W[:, r, i], G[:, r, 2 + i] = s, params.c_dyn * s
-                kk[:, r] = -params.c_dyn * params.v_max
+                W[:, r, i], G[:, r, 2 + i] = s, params.rates.c_dyn * s
+                kk[:, r] = -params.rates.c_dyn * params.v_max
                 r += 1
     z, p0 = _exits(cells, shape, N, V)
     zp0 = _dot(z, p0)
-    cv0 = params.c_v[0]
-    cv1 = params.c_v[1] if params.order == 2 else 0.0
+    cv0 = params.rates.c_v[0]
+    cv1 = params.rates.c_v[1] if params.order == 2 else 0.0
     # z.u + cv0 z.(p - p0) + cv1 z.v <= S_l
     W[:, r], G[:, r, :2], kk[:, r] = z, cv0 * z, -cv0 * zp0
     if n_x == 4:
@@ -548,7 +565,7 @@ class _Matrices:
 def _matrices(rows: _Rows, params: LpParams, *, param: bool = False) -> _Matrices:
     """The dualised LPs (lp.md, "The LP") of cells of one shape, built in one pass."""
     pat = _pattern(rows.shape, *params.cost, param,
-                   params.progress_share if params.objective == "progress" else None)
+                   params.share)
     B = len(rows.V)
     Y = rows.L.reshape(B, -1)  # (l1e, l1n, l2e, ...)
     source = np.concatenate([
@@ -737,9 +754,10 @@ def _solutions(rows: _Rows, params: LpParams, members: Sequence[int],
 def _objective(params: LpParams, s_b: np.ndarray, s_l: float) -> float:
     """The last objective stage's value at the certified slacks (gains.md ``objective``)."""
     # one cell's own sum: numpy sums a row of a 2-D array in another order than a 1-D array
-    if params.objective == "progress":
+    if params.rates.objective == "progress":
         return float(s_b.sum())
-    return params.w_b * float(s_b.sum()) + params.w_l * s_l
+    w_b, w_l = params.weights
+    return w_b * float(s_b.sum()) + w_l * s_l
 
 
 def _constraint_values(rows: _Rows, params: LpParams, K1: np.ndarray,
@@ -807,7 +825,7 @@ def _margins(rows: _Rows, params: LpParams, K1: np.ndarray, tight: np.ndarray,
         if params.order == 1 and s_l[b] < 0 and shape.exit_face is not None:
             # V' <= -c V + S_l (S_l < 0) from V = depth reaches 0 by ln(1 + c depth/|S_l|)/c,
             # shorter than lp.md's depth/|S_l| (comparison lemma)
-            c = params.c_v[0]
+            c = params.rates.c_v[0]
             exit_time = math.log1p(c * float(depth[b]) / -float(s_l[b])) / c
         out.append(Margins(wall_m=_finite(wall[b]),
                            progress_m=_finite(progress[b]) if shape.exit_face is not None

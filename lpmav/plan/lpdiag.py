@@ -20,12 +20,12 @@ def diagnose(cell: CellSpec, params: LpParams) -> tuple[Family, str]:
     z, p0 = exit_function(cell)
     depth = float(np.max((np.asarray(cell.vertices) - p0) @ z))
     limit = "max_speed" if params.order == 1 else "max_accel"
-    if params.order == 2 and cell.exit_face is None and params.c_v[1] != params.c_b[1]:
+    if params.order == 2 and cell.exit_face is None and params.rates.c_v[1] != params.rates.c_b[1]:
         # at the goal h = V = 0 for every velocity in the box, so the two goal faces' barriers
         # give K2' n = -c_b[1] n and the Lyapunov constraint K2' z = -c_v[1] z, z between them
         return "goal", (f"goal (order 2): at the goal the barriers need K2 = -c_b[1] and the "
                         f"Lyapunov function K2 = -c_v[1] along the exit direction; with c_b[1] = "
-                        f"{params.c_b[1]:g} set c_v[1] = {params.c_b[1]:g}")
+                        f"{params.rates.c_b[1]:g} set c_v[1] = {params.rates.c_b[1]:g}")
     if _feasible_without_clf(cell, params):
         return "progress", _diagnose_clf(cell, params, depth)
     if params.clearance > 0:
@@ -37,7 +37,8 @@ def diagnose(cell: CellSpec, params: LpParams) -> tuple[Family, str]:
                               "the clearance)")
     if params.order == 2:
         return "safety", (f"safety (CBF) with input limits: braking from max_speed "
-                          f"{params.v_max:g} m/s with c_b = {list(params.c_b)} needs more than "
+                          f"{params.v_max:g} m/s with c_b = {list(params.rates.c_b)} needs more "
+                          "than "
                           f"max_accel {params.u_max:g} m/s^2; lower c_b[1] or max_speed, or raise "
                           "max_accel")
     return "safety", (f"safety (CBF) with input limits: no velocity field within {limit} "
@@ -45,7 +46,7 @@ def diagnose(cell: CellSpec, params: LpParams) -> tuple[Family, str]:
 
 
 def _diagnose_clf(cell: CellSpec, params: LpParams, depth: float) -> str:
-    cv0 = params.c_v[0]
+    cv0 = params.rates.c_v[0]
     best = _largest(cell, params, "c_v0")
     if params.order == 1:
         if best is None or best <= 0:
@@ -60,9 +61,10 @@ def _diagnose_clf(cell: CellSpec, params: LpParams, depth: float) -> str:
         # or an exit face at a sharp angle to the walls)
         return text + "; or change the cell's shape or its exit (its walls leave it too slow)"
     assert params.v_max is not None
-    need = params.c_v[1] * params.v_max + cv0 * depth
+    need = params.rates.c_v[1] * params.v_max + cv0 * depth
     text = (f"progress (CLF): order 2 needs about max_accel >= c_v[1]*max_speed + c_v[0]*depth = "
-            f"{params.c_v[1]:g}*{params.v_max:g} + {cv0:g}*{depth:.2f} = {need:.2f} m/s^2 here "
+            f"{params.rates.c_v[1]:g}*{params.v_max:g} + {cv0:g}*{depth:.2f} = {need:.2f} "
+            "m/s^2 here "
             f"(max_accel is {params.u_max:g})")
     if best is not None and best > 0:
         return text + f"; at most c_v[0] = {_floor3(best)} is feasible"
@@ -89,9 +91,9 @@ def _feasible_without_clf(cell: CellSpec, params: LpParams) -> bool:
 def _largest(cell: CellSpec, params: LpParams, vary: str) -> float | None:
     """Largest value of c_v0 or clearance keeping the cell feasible (one more LP), or None."""
     if vary == "c_v0":
-        base = replace(params, c_v=(0.0,) + params.c_v[1:])
+        base = params.with_rates(c_v=(0.0,) + params.rates.c_v[1:])
     elif vary == "c_v1":
-        base = replace(params, c_v=(1e-9, 0.0))
+        base = params.with_rates(c_v=(1e-9, 0.0))
     else:
         base = replace(params, clearance=0.0)
     rc = robust_constraints(cell, base, vary=vary)
@@ -115,12 +117,12 @@ def no_progress(cell: CellSpec, params: LpParams, s_l: float, *, explicit: bool 
     cell = centred(cell)
     u_max, floor = params.u_max, PROGRESS_FLOOR * params.u_max
     limit = "max_speed" if params.order == 1 else "max_accel"
-    share = params.progress_share if params.objective == "progress" else 1.0
+    share = params.share or 1.0  # weighted: all of it
     target = -floor / share  # stage A must reach this for S_l <= share * S_l* to pass
     best = best_progress(cell, params)
     out: list[str] = []
     if best is not None and best <= -floor:
-        if params.objective == "weighted":
+        if params.rates.objective == "weighted":
             w = _weight_for_progress(cell, params, -floor)
             if w is not None:
                 out.append(f"raise controller.w_l to {_ceil3(w)}")
@@ -132,7 +134,7 @@ def no_progress(cell: CellSpec, params: LpParams, s_l: float, *, explicit: bool 
     if best is None or best > target:
         c_v0 = _largest_with_progress(cell, params, target)
         if c_v0 is not None and c_v0 > 0:
-            out.append(f"lower c_v[0] to {_floor3(c_v0)} (it is {params.c_v[0]:g})")
+            out.append(f"lower c_v[0] to {_floor3(c_v0)} (it is {params.rates.c_v[0]:g})")
         u = _smallest_limit(cell, params, PROGRESS_FLOOR / share)
         if u is not None:
             out.append(f"raise {limit} to {_ceil3(u)} (it is {u_max:g})")
@@ -155,7 +157,7 @@ def no_progress(cell: CellSpec, params: LpParams, s_l: float, *, explicit: bool 
 
 def best_progress(cell: CellSpec, params: LpParams) -> float | None:
     """Stage A of the progress objective: the cell's smallest S_l (S_l*), None if infeasible."""
-    p = replace(params, objective="progress")
+    p = replace(params, rates=params.rates.as_progress())
     rc = robust_constraints(cell, p)
     lp, _ = build_lp(cell, p, rc)
     res = solve(lp)
@@ -171,13 +173,13 @@ def _weight_for_progress(cell: CellSpec, params: LpParams, target: float) -> flo
     """Smallest w_l (to 3 significant digits, w_b kept) whose weighted optimum has S_l <=
     ``target``; None if not even w_l = 1e6 gives it."""
     def s_l(w: float) -> float:
-        p = replace(params, w_l=w)
+        p = params.with_rates(w_l=w)
         rc = robust_constraints(cell, p)
         lp, lay = build_lp(cell, p, rc)
         res = solve(lp)
         return float(res.x[_s_l_column(rc, lay)]) if res.status == "optimal" else 0.0
 
-    lo, hi = params.w_l, 1e6
+    lo, hi = params.weights[1], 1e6
     if s_l(hi) > target:
         return None
     for _ in range(40):
@@ -193,7 +195,8 @@ def _weight_for_progress(cell: CellSpec, params: LpParams, target: float) -> flo
 
 def _largest_with_progress(cell: CellSpec, params: LpParams, target: float) -> float | None:
     """Largest c_v[0] whose stage A reaches S_l <= ``target`` (one LP), or None."""
-    base = replace(params, c_v=(0.0,) + params.c_v[1:], objective="progress")
+    base = replace(params, rates=replace(params.rates.as_progress(),
+                                        c_v=(0.0,) + params.rates.c_v[1:]))
     rc = robust_constraints(cell, base, vary="c_v0")
     lp, lay = build_lp(cell, base, rc, param=True)
     lp.cost[:] = 0.0
@@ -208,7 +211,7 @@ def _largest_with_progress(cell: CellSpec, params: LpParams, target: float) -> f
 def _smallest_limit(cell: CellSpec, params: LpParams, ratio: float) -> float | None:
     """Smallest u_max (max_speed, or max_accel for order 2) whose stage A reaches S_l <= -ratio
     * u_max (one LP with u_max a variable), or None."""
-    base = replace(params, u_max=0.0, objective="progress")
+    base = replace(params, rates=params.rates.as_progress(), u_max=0.0)
     rc = robust_constraints(cell, base)
     is_input = np.array([kd == "input" for kd in rc.kind])
     k1 = np.where(is_input, -1.0, 0.0)  # input rows: W.u - rho <= 0
@@ -298,7 +301,7 @@ def progress_limits(cell: CellSpec, params: LpParams) -> dict[str, float | None]
     that does; else ``c_v0`` the largest c_v[0] and ``u_max`` the smallest u_max with which
     stage A passes (a goal cell: is feasible), one LP each. None where none does."""
     cell = centred(cell)
-    share = params.progress_share if params.objective == "progress" else 1.0
+    share = params.share or 1.0  # weighted: all of it
     # a goal cell has no floor (its S_l is 0): it only has to be feasible
     ratio = PROGRESS_FLOOR / share if cell.exit_face is not None else 0.0
     out: dict[str, float | None] = {"best": None, "w_l": None}
@@ -306,7 +309,7 @@ def progress_limits(cell: CellSpec, params: LpParams) -> dict[str, float | None]
         best = out["best"] = best_progress(cell, params)
         if best is not None and best <= -ratio * params.u_max:
             # the objective, not the rates, holds it back: weighted needs a larger w_l
-            if params.objective == "weighted":
+            if params.rates.objective == "weighted":
                 out["w_l"] = _weight_for_progress(cell, params, -ratio * params.u_max)
             return out
     out["c_v0"] = _largest_with_progress(cell, params, -ratio * params.u_max)

@@ -72,13 +72,11 @@ class PlanResult:
 
 def lp_params(mission: Mission) -> LpParams:
     """The LP parameters of a mission (lp.md: u_max is max_speed for order 1, max_accel for 2)."""
-    v, c = mission.vehicle, mission.controller
+    v = mission.vehicle
     u_max = v.max_speed if v.order == 1 else v.max_accel
     assert u_max is not None
-    return LpParams(order=v.order, c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b, w_l=c.w_l,
-                    u_max=u_max, v_max=v.max_speed if v.order == 2 else None,
-                    clearance=v.clearance, objective=c.objective,
-                    progress_share=c.progress_share)
+    return LpParams(order=v.order, rates=mission.controller, u_max=u_max,
+                    v_max=v.max_speed if v.order == 2 else None, clearance=v.clearance)
 
 
 def cell_specs(dec: Decomposition, routing: Routing) -> list[CellSpec]:
@@ -442,12 +440,12 @@ def _summary(mission: Mission, params: LpParams, dec: Decomposition, specs: list
     if w_l:
         who = "all" if len(w_l) == n else f"{len(w_l)} of the"
         parts.append(f"{who} {n} failing cells pass with controller.w_l >= "
-                     f"{_ceil3(max(w_l))} (it is {params.w_l:g}), or with "
+                     f"{_ceil3(max(w_l))} (it is {params.weights[1]:g}), or with "
                      "objective: progress")
-    if c_v0 and min(c_v0) < params.c_v[0]:
+    if c_v0 and min(c_v0) < params.rates.c_v[0]:
         who = "all" if len(c_v0) == n else f"{len(c_v0)} of the"
         parts.append(f"{who} {n} failing cells pass with c_v[0] <= "
-                     f"{_floor3(min(c_v0))} (it is {params.c_v[0]:g})")
+                     f"{_floor3(min(c_v0))} (it is {params.rates.c_v[0]:g})")
     if u_max and max(u_max) > params.u_max:
         who = "all" if len(u_max) == n else f"{len(u_max)} of the"
         parts.append(f"{who} {n} pass with {limit} >= {_ceil3(max(u_max))} "
@@ -532,15 +530,12 @@ def _table_of(mission: Mission, dec: Decomposition, routing: Routing,
               cells: tuple[CellGains, ...]) -> GainTable:
     v, c = mission.vehicle, mission.controller
     params = lp_params(mission)
-    weighted = c.objective == "weighted"
     objective = (GoalObjective(routing.goal) if routing.goal is not None
                  else PatrolObjective(routing.cycle))
     return GainTable(
         mission=mission.name, frame="enu", order=v.order,
-        params=Params(c_b=c.c_b, c_v=c.c_v, c_dyn=c.c_dyn, w_b=c.w_b if weighted else None,
-                      w_l=c.w_l if weighted else None, u_max=params.u_max, v_max=params.v_max,
-                      altitude=v.altitude, clearance=v.clearance, objective=c.objective,
-                      progress_share=None if weighted else c.progress_share),
+        params=Params(rates=c, u_max=params.u_max, v_max=params.v_max, altitude=v.altitude,
+                      clearance=v.clearance),
         objective=objective, landmarks=dec.landmarks, cells=cells,
         lpmav_version=__version__)
 
