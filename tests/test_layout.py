@@ -1,5 +1,6 @@
 """The import graph, computed from the source with ``ast``: no cycle, no import from a lower
-layer to a higher one (README, "Packages"), and the mock and the onboard path stay light.
+layer to a higher one (README, "Packages"), the mock and the onboard path stay light, and tools/
+shares helpers with tests/ only through sitl_mock.
 
 Every import counts, also those inside functions and under ``TYPE_CHECKING``: an import inside a
 function must not hide a cycle.
@@ -32,8 +33,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 #: What the mock may import from lpmav: what it needs to read a world.
 MOCK_MAY_IMPORT = ("lpmav", "lpmav.errors", "lpmav.mission")
-#: tools/ modules that still import tests/ (the fault matrix runs the e2e fault scenarios).
-TOOLS_IMPORTING_TESTS = {"fault_matrix"}
+#: Beside the mock, never imported by it: the truth's judge and the flight harness that tests/ and
+#: tools/ share (they run ``lpmav fly`` and read its logs, so they may import any of lpmav).
+BESIDE_THE_MOCK = ("sitl_mock.judge", "sitl_mock.harness")
 
 
 def _module_name(path: Path) -> str:
@@ -126,14 +128,25 @@ def test_every_module_is_in_a_layer_or_known(folder: str) -> None:
 
 def test_the_mock_imports_only_what_reads_a_world() -> None:
     found = {f"{m} imports {d}" for m, deps in _graph("sitl_mock").items() for d in deps
-             if d.split(".")[0] == "lpmav" and d not in MOCK_MAY_IMPORT}
+             if m not in BESIDE_THE_MOCK and d.split(".")[0] == "lpmav"
+             and d not in MOCK_MAY_IMPORT}
     assert found == set()
 
 
-def test_tools_do_not_import_tests() -> None:
-    found = {m for m, deps in _graph("tools").items()
-             if any(d.split(".")[0] == "tests" for d in deps)}
-    assert {m.rpartition(".")[2] for m in found} <= TOOLS_IMPORTING_TESTS
+def test_the_mock_never_imports_what_runs_beside_it() -> None:
+    found = {f"{m} imports {d}" for m, deps in _graph("sitl_mock").items() for d in deps
+             if m not in BESIDE_THE_MOCK and d in BESIDE_THE_MOCK}
+    assert found == set()
+
+
+@pytest.mark.parametrize("folder, other", [("tools", "tests"), ("sitl_mock", "tests"),
+                                           ("sitl_mock", "tools")])
+def test_tools_and_tests_share_helpers_only_through_sitl_mock(folder: str, other: str) -> None:
+    """tools/ never imports tests/: what both need (the fault matrix's rows, flights and judge)
+    is ``sitl_mock.harness`` and ``sitl_mock.judge``. (Tests of a tool load it by its path.)"""
+    found = {f"{m} imports {d}" for m, deps in _graph(folder).items() for d in deps
+             if d.split(".")[0] == other}
+    assert found == set()
 
 
 @pytest.mark.parametrize("module", ["sitl_mock.__main__", "sitl_mock.world", "lpmav.mission"])

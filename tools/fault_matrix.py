@@ -1,12 +1,13 @@
-"""Run the fault matrix of ``tests/e2e/test_faults.py`` and write ``docs/faults.md``.
+"""Run the fault matrix (``sitl_mock.harness``, as ``tests/e2e/test_faults.py`` does) and write
+``docs/faults.md``.
 
     python tools/fault_matrix.py                                   # all rows, docs/faults.md
     python tools/fault_matrix.py --soak-json soak.json             # with a soak's numbers
     python tools/fault_matrix.py --only loss-50 noise-0.1 -o -     # some rows, to stdout
 
-Each row flies exactly as the test flies it (``test_faults.run_scenario``: the building mission
+Each row flies exactly as the test flies it (``harness.fly_scenario``: the building mission
 from cell 3, lpmav and the mock as subprocesses on loopback, a flight log) and is judged by the
-test's own ``judge``; the table gives the expected end, the measured one, and the numbers. The
+test's own ``harness.judge``; the table gives the expected end, the measured one, and the numbers. The
 soak section is filled from the JSON that ``tools/soak.py --json`` writes.
 """
 from __future__ import annotations
@@ -20,11 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
 from lpmav import cli
-from tests.e2e import test_faults as T
+from sitl_mock import harness as T
+
+ROOT = Path(__file__).resolve().parent.parent
 
 HEADER = """\
 # Faults: what `lpmav fly` does when the link, the sensor or the vehicle fails

@@ -23,6 +23,9 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # after MAVLINK20, so the client speaks MAVLink 2
 
+from lpmav import cli
+from sitl_mock.harness import Launcher
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -144,3 +147,27 @@ def sitl(tmp_path: Path) -> Iterator[Callable[..., MockRun]]:
         run.stop()
         if run.proc.stderr is not None:
             run.proc.stderr.close()
+
+
+@pytest.fixture(scope="session")
+def tables(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The shipped building and patrol missions, planned once: name -> gains file (the fault
+    matrix and test_fly share them)."""
+    out = tmp_path_factory.mktemp("gains")
+    paths = {}
+    for name in ("building", "patrol"):
+        paths[name] = out / f"{name}.gains.json"
+        assert cli.main(["plan", str(REPO / "missions" / f"{name}.yaml"), "-o",
+                         str(paths[name]), "-q"]) == 0
+    return paths
+
+
+@pytest.fixture
+def launch(tmp_path: Path) -> Iterator[Launcher]:
+    """``launch(world, gains, *, flavor, at, speedup, mock=(), fly=(), log=False)`` -> Running
+    (``sitl_mock.harness.Launcher``); every process is stopped afterwards."""
+    launcher = Launcher(tmp_path)
+    try:
+        yield launcher
+    finally:
+        launcher.close()

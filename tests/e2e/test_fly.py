@@ -1,31 +1,18 @@
 """End to end: ``lpmav fly`` against the mock autopilot, judged from the mock's ``--truth``.
 
-Each test starts ``python -m lpmav fly GAINS`` (listening on a free loopback UDP port) and
-``python -m sitl_mock WORLD`` (sending to it) as subprocesses, waits for lpmav to exit (bounded),
-lets the vehicle settle, stops the mock and judges the flight from the truth file, not from what
-lpmav believes: every airborne point inside the world's free space (the union of its cells, to
-1e-6 m; walls are judged, not the clearance band, which a velocity-tracking lag may enter), and
-where and how the flight ended. lpmav's output is used only for what it must report.
-
-Clocks: lpmav measures its timeouts on the wall clock (fix age 0.3 s, heartbeat 3 s, lost fixes
-``--lost-timeout``), while the mock's vehicle runs ``--speedup`` K times faster. The scenarios
-whose point is one of lpmav's timeouts (the 2 s fix blackout, the 5 s link cut) are sized in wall
-seconds and given to the mock as K times as many vehicle seconds, at K = 2; the others fly at 4.
-The fault starts are vehicle seconds since takeoff (``sitl_mock/faults.py``).
+Each test flies with ``sitl_mock.harness.Launcher`` (lpmav and the mock as subprocesses, bounded
+waits) and judges the flight from the truth file, not from what lpmav believes: every airborne
+point inside the world's free space (the union of its cells, to 1e-6 m; walls are judged, not the
+clearance band, which a velocity-tracking lag may enter), and where and how the flight ended.
+lpmav's output is used only for what it must report. Timing: the harness's docstring (scenarios
+about lpmav's wall-clock timeouts fly at ``SLOW`` speedup, the others at ``FAST``).
 """
 from __future__ import annotations
 
-import math
-import os
-import queue
 import re
 import signal
-import subprocess
-import sys
-import threading
 import time
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -33,206 +20,13 @@ import pytest
 
 from lpmav import cli
 from lpmav.log import replay
-from lpmav.mission import Goal, Mission, PatrolCells, load
-from sitl_mock.judge import (Truth, free_space, free_udp_port, laps, load_truth,  # noqa: F401
-                             min_clearance, stop)
+from lpmav.mission import PatrolCells
+from sitl_mock.harness import (GOAL_M, MISSIONS, SLOW, STILL_M_S, Flight, Launcher,
+                               goal_distance, still_after)
+from sitl_mock.judge import laps, min_clearance, stop
 
-REPO = Path(__file__).resolve().parents[2]
-MISSIONS = REPO / "missions"
-FAST, SLOW = 4.0, 2.0
-#: building entrances (mission.md, building.yaml); "near": cell 3, two cells before the goal cell
+#: building entrances (mission.md, building.yaml)
 ENTRANCES = ((1.5, 1.5), (1.5, 14.5), (12.0, 1.5))
-NEAR = (14.0, 2.5)
-#: the mock ends itself after this many wall seconds, whatever happens to the test
-MOCK_WALL_S = 150
-#: goal judged from the truth: within this distance (m) of the world's goal vertex, this slow (m/s)
-GOAL_M, STILL_M_S = 0.3, 0.05
-
-
-# --- the truth ----------------------------------------------------------------------------------
-
-def goal_distance(truth: Truth, world: Mission) -> float:
-    """Distance (m) from the last truth position to the world's goal vertex."""
-    assert isinstance(world.objective, Goal)
-    gx, gy = world.objective.point
-    return math.hypot(truth.east[-1] - gx, truth.north[-1] - gy)
-
-
-def still_after(truth: Truth, t0: float) -> float:
-    """Vehicle seconds from ``t0`` to the first step at which the vehicle is still."""
-    k = int(np.searchsorted(truth.t, t0))
-    still = np.flatnonzero(truth.speed[k:] < STILL_M_S)
-    return float(truth.t[k + still[0]] - t0) if still.size else math.inf
-
-
-# --- running a flight ---------------------------------------------------------------------------
-
-@dataclass
-class Flight:
-    """One flight: lpmav's exit status and output, the truth, the mock's world."""
-
-    status: int
-    lines: list[str]
-    truth: Truth
-    world: Mission
-    wall_s: float
-    log: Path | None = None
-
-    @property
-    def out(self) -> str:
-        return "\n".join(self.lines)
-
-    def summary(self) -> str:
-        """One line for the test output (seen with -rP): what was measured."""
-        if not (self.truth.up > 1e-3).any():
-            return f"exit {self.status} after {self.wall_s:.1f} s wall, never took off"
-        tk = self.truth.takeoff_t
-        return (f"exit {self.status} after {self.wall_s:.1f} s wall; vehicle {self.truth.t[-1]:.1f}"
-                f" s ({self.truth.t[-1] - tk:.1f} s since takeoff at {tk:.1f} s); min clearance "
-                f"{min_clearance(self.truth, self.world):.3f} m; ends {self.truth.mode[-1]} at "
-                f"({self.truth.east[-1]:.2f}, {self.truth.north[-1]:.2f}) "
-                f"{self.truth.speed[-1]:.3f} m/s; last line: {(self.lines or [''])[-1]}")
-
-
-@dataclass
-class Running:
-    """lpmav and the mock while they fly; ``finish`` ends both and returns the Flight."""
-
-    fly: subprocess.Popen[str]
-    mock: subprocess.Popen[bytes]
-    world: Path
-    truth: Path
-    mock_err: Path
-    log: Path | None
-    started: float = field(default_factory=time.monotonic)
-    lines: list[str] = field(default_factory=list)
-    _queue: queue.Queue[str | None] = field(default_factory=queue.Queue)
-    _reader: threading.Thread | None = None
-
-    def __post_init__(self) -> None:
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.fly.stdout is not None
-        for line in self.fly.stdout:
-            self._queue.put(line.rstrip("\n"))
-        self._queue.put(None)
-
-    def _take(self, timeout: float) -> str | None:
-        line = self._queue.get(timeout=timeout)
-        if line is not None:
-            self.lines.append(line)
-        return line
-
-    def wait_line(self, pattern: str, *, timeout: float) -> str:
-        """The first (new) output line matching ``pattern`` within ``timeout`` wall seconds."""
-        deadline = time.monotonic() + timeout
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                line = self._take(left)
-            except queue.Empty:
-                break
-            if line is None:
-                break
-            if re.search(pattern, line):
-                return line
-        raise AssertionError(f"lpmav printed no line matching {pattern!r} within {timeout} s:\n"
-                             + "\n".join(self.lines))
-
-    def finish(self, *, timeout: float, settle_s: float = 0.5) -> Flight:
-        """Wait for lpmav to exit, let the vehicle settle ``settle_s`` wall s, stop the mock."""
-        try:
-            status = self.fly.wait(timeout=max(0.0, self.started + timeout - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            stop(self.fly)
-            raise AssertionError(f"lpmav still flying after {timeout} s:\n" + "\n".join(
-                self._drain())) from None
-        wall = time.monotonic() - self.started
-        self._drain()
-        time.sleep(settle_s)
-        assert self.mock.poll() is None, f"the mock exited early ({self.mock.returncode}): " \
-            + self.mock_err.read_text(encoding="utf-8", errors="replace")
-        assert stop(self.mock) == 0
-        return Flight(status, self.lines, load_truth(self.truth), load(self.world), wall,
-                      self.log)
-
-    def close(self) -> None:
-        """Stop both processes, then let the reader see the end of lpmav's output."""
-        stop(self.fly)
-        stop(self.mock)
-        if self._reader is not None:
-            self._reader.join(timeout=5)
-        if self.fly.stdout is not None:
-            self.fly.stdout.close()
-
-    def _drain(self) -> list[str]:
-        while True:
-            try:
-                if self._take(timeout=2.0) is None:
-                    return self.lines
-            except queue.Empty:
-                return self.lines
-
-
-class Launcher:
-    """Starts flights in ``directory``: lpmav first (it binds the port), then the mock."""
-
-    def __init__(self, directory: Path) -> None:
-        self.directory = directory
-        self.runs: list[Running] = []
-
-    def __call__(self, world: Path, gains: Path, *, flavor: str = "ardupilot",
-                 at: tuple[float, float] = NEAR, speedup: float = FAST, mock: Sequence[str] = (),
-                 fly: Sequence[str] = (), log: bool = False, seed: int = 1) -> Running:
-        """Start one flight of ``gains`` in the mock's ``world`` from ``at``."""
-        n, port = len(self.runs), free_udp_port()
-        truth, log_path = self.directory / f"truth{n}.csv", self.directory / f"flight{n}.mcap"
-        mock_err = self.directory / f"mock{n}.err"
-        logging = ["--log", str(log_path)] if log else ["--no-log"]
-        fly_proc = subprocess.Popen(
-            [sys.executable, "-m", "lpmav", "fly", str(gains), "--link", f"udp:127.0.0.1:{port}",
-             "--connect-timeout", "20", *logging, *fly], cwd=self.directory, text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT)
-        with mock_err.open("wb") as err:
-            mock_proc = subprocess.Popen(
-                [sys.executable, "-m", "sitl_mock", str(world), "--link",
-                 f"udpout:127.0.0.1:{port}", "--flavor", flavor, "--start", f"{at[0]:g},{at[1]:g}",
-                 "--speedup", f"{speedup:g}", "--seed", str(seed), "--truth", str(truth),
-                 "--ready-after", "1", "--duration", str(MOCK_WALL_S), *mock], cwd=REPO,
-                stdout=subprocess.DEVNULL, stderr=err)
-        run = Running(fly_proc, mock_proc, world, truth, mock_err, log_path if log else None)
-        self.runs.append(run)
-        return run
-
-    def close(self) -> None:
-        """Stop every process started (the finalizer)."""
-        for run in self.runs:
-            run.close()
-
-
-@pytest.fixture
-def launch(tmp_path: Path) -> Iterator[Launcher]:
-    """``launch(world, gains, *, flavor, at, speedup, mock=(), fly=(), log=False)`` -> Running;
-    every process is stopped afterwards."""
-    launcher = Launcher(tmp_path)
-    try:
-        yield launcher
-    finally:
-        launcher.close()
-
-
-@pytest.fixture(scope="session")
-def tables(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The shipped building and patrol missions, planned once: name -> gains file."""
-    out = tmp_path_factory.mktemp("gains")
-    paths = {}
-    for name in ("building", "patrol"):
-        paths[name] = out / f"{name}.gains.json"
-        assert cli.main(["plan", str(MISSIONS / f"{name}.yaml"), "-o", str(paths[name]),
-                         "-q"]) == 0
-    return paths
 
 
 def assert_goal_reached(flight: Flight, *, landed: bool = False) -> None:

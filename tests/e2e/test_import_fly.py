@@ -10,7 +10,9 @@ import yaml
 from lpmav import cli, gains, mission
 from lpmav.plan import planner as plan
 
-from .test_fly import Launcher, assert_goal_reached, launch  # noqa: F401  (fixture)
+from sitl_mock.harness import Launcher
+
+from .test_fly import assert_goal_reached
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tools"))
@@ -37,7 +39,7 @@ def _planned(tmp: Path, source: str, goal: tuple[float, float]) -> tuple[Path, P
     ("floor_plan.dxf", drawings.FLOOR_GOAL, drawings.FLOOR_STARTS[0], "pose"),
     ("yard.geojson", drawings.YARD_GOAL, drawings.YARD_STARTS[2], "mavlink")],
     ids=("dxf", "geojson"))
-def test_imported_mission_flies(launch: Launcher, tmp_path: Path, source: str,  # noqa: F811
+def test_imported_mission_flies(launch: Launcher, tmp_path: Path, source: str,
                                 goal: tuple[float, float], start: tuple[float, float],
                                 fixes: str) -> None:
     """ArduPilot (mock) flies from a far corner to the goal; the truth never touches a wall."""

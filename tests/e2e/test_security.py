@@ -35,18 +35,10 @@ from lpmav.log import replay
 from lpmav.onboard import link as lpmav_link
 from lpmav.onboard.link import Link, signing_timestamp
 
-from . import test_fly
-from .test_fly import (
-    MISSIONS,
-    Flight,
-    Launcher,
-    Running,
-    assert_goal_reached,
-    free_udp_port,
-    min_clearance,
-)
+from sitl_mock.harness import MISSIONS, Flight, Launcher, Running
+from sitl_mock.judge import free_udp_port, min_clearance
 
-launch, tables = test_fly.launch, test_fly.tables  # its fixtures, used here by name
+from .test_fly import assert_goal_reached
 
 BUILDING = MISSIONS / "building.yaml"
 PASSPHRASE = "correct horse battery staple 42"
