@@ -1,6 +1,7 @@
 """The judge of a mock flight, shared by the e2e tests and tools/ (soak, fault matrix).
 
-Reads the mock's ``--truth`` CSV and measures it against the world: numpy and shapely are
+Reads the mock's ``--truth`` CSV and measures it against the world's free space (the union of its
+cells, ``lpmav.freespace``, as ``lpmav sim`` and ``lpmav replay`` judge): numpy and shapely are
 imported here only; the mock itself (``python -m sitl_mock``) never imports this module.
 """
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 import shapely
 
+from lpmav.freespace import cells_union
 from lpmav.mission import Mission
 
 
@@ -64,18 +66,13 @@ def load_truth(path: Path) -> Truth:
                  cell=col("cell").astype(int))
 
 
-def free_space(world: Mission) -> Any:
-    """The union of the world's cells (its free space), as one shapely geometry."""
-    assert world.cells is not None
-    return shapely.union_all([shapely.Polygon(c) for c in world.cells])
-
-
 def min_clearance(truth: Truth, world: Mission) -> float:
     """Assert every airborne truth point lies in the free space; return the least distance (m)
     from an airborne point to a wall or obstacle."""
     air = truth.up > 1e-3
     points = shapely.points(truth.east[air], truth.north[air])
-    free = free_space(world)
+    assert world.cells is not None
+    free = cells_union(world.cells)
     inside = shapely.covers(free.buffer(1e-6), points)
     if not inside.all():
         k = int(np.flatnonzero(~inside)[0])

@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("lpmav.errors",),
     ("lpmav.polygon",),
+    ("lpmav.freespace",),
     ("lpmav.rates",),
     ("lpmav.mission",),
     ("lpmav.gains",),

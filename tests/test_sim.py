@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lpmav import cli, gains, mission
+from lpmav.freespace import cells_union
 from lpmav.sim import closedloop as sim
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
@@ -97,7 +98,7 @@ def test_default_starts_cover_every_cell_clear_of_the_band(tables):
     starts = sim.default_starts(world, table.params.clearance)
     covered = {sim._true_cell(world.cells, s, None, table) for s in starts}
     assert covered == set(range(len(table.cells)))
-    free = sim.free_space(world)
+    free = cells_union(world.cells)
     import shapely
     assert min(free.boundary.distance(shapely.Point(s)) for s in starts) >= 0.3
 

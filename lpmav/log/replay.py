@@ -412,7 +412,7 @@ def summarize(flight: FlightLog, *, dropout_s: float | None = None) -> Summary:
     if dropout_s is None:
         dropout_s = float(flight.meta("fix_timeout_s") or max(0.5, 3 * period))
     groups = by_run(flight)
-    free = free_space(flight)
+    free = _free_space(flight)
     needed = _needed(flight.table)
     wire = flight.setpoint_frames if flight.kind == "fly" else ()
     runs = tuple(_run_summary(r, *groups[r], free, needed, dropout_s, wire if r == 0 else ())
@@ -475,15 +475,13 @@ def timestamps(*groups: Sequence[ControlRecord] | Sequence[StateRecord] | Sequen
     return [x.t_ns for g in groups for x in g]
 
 
-def free_space(flight: FlightLog) -> Any:
+def _free_space(flight: FlightLog) -> Any:
     """The free space (shapely): union of the world's cells if recorded, else the table's."""
-    import shapely
+    from ..freespace import cells_union  # shapely: only when measuring (lpmav.log's rule)
 
     cells = flight.world_cells or (tuple(c.vertices for c in flight.table.cells)
                                    if flight.table else ())
-    if not cells:
-        return None
-    return shapely.union_all([shapely.Polygon(c) for c in cells])
+    return cells_union(cells) if cells else None
 
 
 def _needed(table: GainTable | None) -> dict[int, frozenset[int]]:

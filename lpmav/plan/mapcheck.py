@@ -18,6 +18,7 @@ from shapely.geometry import Point as ShPoint
 from shapely.geometry import Polygon as ShPolygon
 
 from ..errors import MissionError
+from ..freespace import cells_union
 from ..mission import Goal, Mission, Patrol, PatrolCells, check_thickness
 from ..mission import load as load_unchecked
 from ..polygon import Point, Polygon, signed_area
@@ -358,7 +359,7 @@ def band_gaps(cells: Sequence[Polygon], neighbors: Sequence[Sequence[int | None]
     approximates a disc (``clearance * (1 - cos 45 deg)`` at a square corner). Deepest first."""
     if clearance <= 0:
         return []
-    walls = shapely.union_all([ShPolygon(c) for c in cells]).boundary
+    walls = cells_union(cells).boundary
     out = []
     for i, (cell, nbrs, cell_corners) in enumerate(zip(cells, neighbors, corners)):
         rows = []

@@ -22,6 +22,7 @@ import shapely
 from ..onboard.control import GOAL_TOLERANCE_M, Command, Controller, ControllerConfig
 from ..onboard.laps import LapCounter
 from ..errors import MissionError
+from ..freespace import cells_union
 from ..gains import GainTable, GoalObjective, PatrolObjective
 from ..plan.geometry import Decomposition, build, outward_normal
 from ..mission import Mission
@@ -118,7 +119,7 @@ def default_starts(world: World, clearance: float, count: int | None = None,
     of the band, and only a cell with no such point gets a start in the band (its point farthest
     from the walls): ``in_band`` finds those.
     """
-    free = free_space(world)
+    free = cells_union(world.cells)
     walls = free.boundary
     keep = clearance + START_MARGIN_M
     safe: shapely.Geometry | None = None
@@ -198,7 +199,7 @@ def in_band(world: World, clearance: float, starts: Sequence[Point]) -> list[int
     wall, tolerance 1e-6 m). The judge holds them to the band only once they have cleared it."""
     if clearance <= 0 or not starts:
         return []
-    walls = free_space(world).boundary
+    walls = cells_union(world.cells).boundary
     d = shapely.distance(walls, shapely.points(np.asarray(starts, dtype=float)))
     return [int(i) for i in np.flatnonzero(d < clearance - WALL_TOL_M)]
 
@@ -213,11 +214,6 @@ def _sample(cell: Polygon, rng: random.Random) -> Point:
         r1, r2 = 1 - r1, 1 - r2
     return (a[0] + r1 * (b[0] - a[0]) + r2 * (c[0] - a[0]),
             a[1] + r1 * (b[1] - a[1]) + r2 * (c[1] - a[1]))
-
-
-def free_space(world: World) -> shapely.Geometry:
-    """Union of the world's cells."""
-    return shapely.union_all([shapely.Polygon(c) for c in world.cells])
 
 
 @dataclass(frozen=True, slots=True)
@@ -269,7 +265,7 @@ def _prepared(table: GainTable, world: World, options: SimOptions) -> _Prepared:
     ctl = Controller(table, config=key)
     L = world.landmarks
     visible = tuple(tuple((i, L[i][0], L[i][1]) for i in ids) for ids in _visibility(table))
-    free = free_space(world)
+    free = cells_union(world.cells)
     prep = _Prepared(ctl, visible, free, free.boundary)
     _last = (table, world, key, prep)
     return prep
@@ -422,7 +418,7 @@ def judge(world: World, p: np.ndarray, clearance: float, *, order: int = 1,
     Between samples, order 1 moves on the chord; order 2 on a parabola within
     ``accel_max * period_s^2 / 8`` of it, which is added to the tolerance of the chord test.
     """
-    free = free_space(world)
+    free = cells_union(world.cells)
     return _judge(free, free.boundary, p, clearance, order=order, accel_max=accel_max,
                   period_s=period_s)
 
