@@ -659,7 +659,22 @@ class Flight(Sequences):
         return int((self.clock() - self.started) * 1000)
 
 
-def _quarter_distance(window: deque[tuple[float, float, float]]) -> float:
+Entry = tuple[float, float, float]  # (time, east, north) of one goal fix in the window
+
+
+def _mean(entries: Sequence[Entry]) -> Entry:
+    """The mean time and fix of consecutive window entries: "goal reached" judges the fixes by
+    such means (the whole window's, its halves' for the speed, its quarters' while holding).
+
+    >>> _mean([(0.0, 0.1, -0.2), (1.0, 0.3, 0.0)])
+    (0.5, 0.2, -0.1)
+    """
+    n = len(entries)
+    return (sum(e[0] for e in entries) / n, sum(e[1] for e in entries) / n,
+            sum(e[2] for e in entries) / n)
+
+
+def _quarter_distance(window: deque[Entry]) -> float:
     """Mean distance from the origin of the means of the window's four consecutive quarters.
 
     >>> _quarter_distance(deque((t, 0.3 * (-1) ** t, 0.0) for t in range(24)))  # noise round 0
@@ -670,8 +685,7 @@ def _quarter_distance(window: deque[tuple[float, float, float]]) -> float:
     pts = list(window)
     k = max(1, len(pts) // 4)
     chunks = [pts[i:i + k] for i in range(0, len(pts), k)]
-    return sum(math.hypot(sum(p[1] for p in c) / len(c), sum(p[2] for p in c) / len(c))
-               for c in chunks) / len(chunks)
+    return sum(math.hypot(*_mean(c)[1:]) for c in chunks) / len(chunks)
 
 
 class _GoalWatch:
@@ -705,7 +719,7 @@ class _GoalWatch:
     def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
         self.hold_s, self.tolerance_m, self.speed_m_s = hold_s, tolerance_m, speed_m_s
         self.since: float | None = None
-        self.window: deque[tuple[float, float, float]] = deque()
+        self.window: deque[Entry] = deque()
 
     def update(self, now: float, goal_fix: tuple[float, float] | None, *,
                holding: bool = False) -> bool:
@@ -719,9 +733,8 @@ class _GoalWatch:
         self.window.append((now, goal_fix[0], goal_fix[1]))
         while now - self.window[0][0] > self.hold_s:
             self.window.popleft()
-        n = len(self.window)
-        east = sum(w[1] for w in self.window) / n
-        north = sum(w[2] for w in self.window) / n
+        pts = list(self.window)
+        _, east, north = _mean(pts)
         # holding (more speed allowed): the mean distance of the window's quarters too, so a
         # vehicle swinging across the goal is not taken for one held at it; quarters, not single
         # fixes, so that fix noise (0.1 m per axis: a mean single-fix distance of 0.125 m at the
@@ -729,14 +742,11 @@ class _GoalWatch:
         near = math.hypot(east, north) if not holding else _quarter_distance(self.window)
         if now - self.since < self.hold_s or near > self.tolerance_m:
             return False
-        half = n // 2
-        first, second = list(self.window)[:half], list(self.window)[half:]
-        if not first:
+        half = len(pts) // 2
+        if not half:
             return False
-        span = (sum(w[0] for w in second) / len(second)) - (sum(w[0] for w in first) / half)
-        moved = math.hypot(sum(w[1] for w in second) / len(second) - sum(w[1] for w in first)
-                           / half, sum(w[2] for w in second) / len(second)
-                           - sum(w[2] for w in first) / half)
+        (t0, e0, n0), (t1, e1, n1) = _mean(pts[:half]), _mean(pts[half:])
+        span, moved = t1 - t0, math.hypot(e1 - e0, n1 - n0)
         limit = self.speed_m_s * (HOLD_SPEED_FACTOR if holding else 1.0)
         return span > 0 and moved / span < limit
 
