@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .link import Link, guided_mode, hold_mode
+from .link import Port, guided_mode, hold_mode
 from .vehicle import Telemetry
 
 if TYPE_CHECKING:
@@ -80,7 +80,7 @@ class Sequences(ABC):
 
     o: SequenceOptions
     tm: Telemetry
-    link: Link
+    link: Port
     table: GainTable
     clock: Callable[[], float]
     say: Callable[[str], None]
@@ -170,11 +170,11 @@ class Sequences(ABC):
     def _wait_for_position(self) -> None:
         """GUIDED and OFFBOARD both need the autopilot's position estimate: wait for it (up to
         ``arm_timeout_s``; then the mode request gets the autopilot's own reason)."""
-        if self.tm.position_ned is not None:
+        if self.tm.position is not None:
             return
         self.say("waiting for the autopilot's position estimate ...")
-        self._pump_until(lambda: self.tm.position_ned is not None, self.o.arm_timeout_s)
-        if self.tm.position_ned is not None:
+        self._pump_until(lambda: self.tm.position is not None, self.o.arm_timeout_s)
+        if self.tm.position is not None:
             self._event("position", "position estimate valid")
 
     def _wait_for_pilot(self, want: str) -> None:
@@ -306,9 +306,9 @@ class Sequences(ABC):
         self._event("land", "landing")
         self._command_until(mav.MAV_CMD_NAV_LAND, self.link.land,
                             lambda: self.tm.mode == "LAND" or not self.tm.armed)
-        self._pump_until(lambda: self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        self._pump_until(lambda: self.tm.landed_state == "on_ground"
                          or not self.tm.armed, self.o.land_timeout_s)
-        if self.tm.armed and self.tm.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
+        if self.tm.armed and self.tm.landed_state != "on_ground":
             self.say(f"warning: not landed after {self.o.land_timeout_s:g} s")
         else:
             self._event("landed", "landed" + ("" if self.tm.armed else " and disarmed"))
@@ -357,7 +357,7 @@ class Sequences(ABC):
 
     def _climbing(self) -> bool:
         return (self.tm.altitude_m or 0.0) > 0.05 or self.tm.landed_state in (
-            mav.MAV_LANDED_STATE_TAKEOFF, mav.MAV_LANDED_STATE_IN_AIR)
+            "takeoff", "in_air")
 
 
 #: SYS_STATUS sensor bits, named for the operator.

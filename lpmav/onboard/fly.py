@@ -27,7 +27,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Literal, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -38,9 +38,10 @@ from .autopilot import SETPOINT_TIMEOUT_PARAM, Aborted, Outcome, Sequences
 from .fixgate import FixGate, GateOptions
 from .laps import LapCounter
 from ..gains import GainTable, GoalExit, GoalObjective, PatrolObjective
-from .link import Link, decode_fix, guided_mode
+from .link import Port, Sent, guided_mode
 from .loopstats import LoopStats
 from .monitor import CertificateMonitor, Check
+from .messages import LandmarkFix, Message
 from .vehicle import Vehicle
 from .watchdog import StallWatch
 
@@ -143,11 +144,14 @@ class Flight(Sequences):
 
     o: FlyOptions
 
-    def __init__(self, table: GainTable, link: Link, options: FlyOptions = FlyOptions(), *,
+    def __init__(self, table: GainTable, link: Port, options: FlyOptions = FlyOptions(), *,
                  clock: Callable[[], float] = time.monotonic, say: Say = print,
-                 status: Say | None = None, recorder: Recorder | None = None) -> None:
+                 status: Say | None = None, recorder: Recorder | None = None,
+                 wall_ns: Callable[[], int] = time.time_ns) -> None:
         self.table, self.link, self.o = table, link, options
         self.clock, self.say, self.status_line, self.rec = clock, say, status, recorder
+        self.wall_ns = wall_ns  # the log's timestamps (ns since the epoch)
+        link.origin = options.origin  # the link decodes and encodes in the mission frame
         self.period_s = 1.0 / options.rate_hz
         self.ctl = Controller(table, self.period_s, response_time_s=options.response_time_s)
         self.vehicle = Vehicle(sysid=options.sysid, compid=options.compid,
@@ -179,7 +183,7 @@ class Flight(Sequences):
         self._rejects_reported = -math.inf
         link.on_reject = self._rejected
         self.approach = FinalApproach(table) if options.approach else None
-        self._target_ned: tuple[float, float] | None = None  # the approach's filtered target
+        self._target: tuple[float, float] | None = None  # the approach's filtered target
         self.stalls = StallWatch(table)
         self.monitor = CertificateMonitor(table)
         self.worst_residual: Check | None = None
@@ -233,7 +237,7 @@ class Flight(Sequences):
         self.link.request_param(timeout_param)
         self._pump(0.5)
         name = {"ardupilot": "ArduPilot", "px4": "PX4"}[self.tm.flavor or "px4"]
-        pos = "valid" if self.tm.position_ned is not None else "not valid yet"
+        pos = "valid" if self.tm.position is not None else "not valid yet"
         self._event("connected", f"{name} (system {self.tm.sysid}), mode {self.tm.mode}, "
                     f"{'armed' if self.tm.armed else 'disarmed'}, position {pos}")
         for _ in range(PARAM_ATTEMPTS):  # the request or its answer may be lost
@@ -258,7 +262,7 @@ class Flight(Sequences):
         locked = False  # the ticks' phase follows the fixes' (see _phase_step)
         stalled_at: float | None = None  # when the watchdog stopped the vehicle (on_stall hold)
         stall_text = ""
-        stall_hold: tuple[float, float, float] | None = None  # local NED, while stalled
+        stall_hold: tuple[float, float, float] | None = None  # mission frame, while stalled
         while True:
             self._pump_to(next_t, stream=False)
             if last_tick - self._fix_rx < period and self._fix_rx <= last_tick:
@@ -297,20 +301,19 @@ class Flight(Sequences):
             else:
                 sent = self._send_hover()
             if not blind:  # the log's control steps are Controller.step calls (replay --check)
-                self._record(now, fixes, ages, velocity, cmd, sent,
-                             target[0] if target is not None else None, check)
+                self._record(now, fixes, ages, velocity, cmd, sent, check)
             stall = self.stalls.update(now, cmd.cell if ok else None)
             if stall is not None:
                 stall_text = stall.text
                 stalled_at = self._stalled(stall_text, now)
-                p = self.tm.position_ned
+                p = self.tm.position
                 stall_hold = None if p is None or stalled_at is None else (
-                    p[0], p[1], -self.altitude_m)
+                    p[0], p[1], self.altitude_m)
             if stalled_at is not None and now - stalled_at > self.o.stall_patience_s:
                 raise Aborted(f"{stall_text}: held {self.o.stall_patience_s:g} s, abort")
             if (window := self.loop.tick(now, now - due, self.clock() - now)) is not None \
                     and self.rec is not None:
-                self.rec.event(time.time_ns(), "loop", window)
+                self.rec.event(self.wall_ns(), "loop", window)
             if self.rec is not None:
                 self.rec.flush_if_due()  # here, just after a setpoint: never just before one
             step = _phase_step(due - self._fix_rx, period, locked)
@@ -340,40 +343,37 @@ class Flight(Sequences):
 
     def _approach(self, cmd: Command, fixes: dict[int, tuple[float, float]]
                   ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
-        """The final approach's setpoint this tick, as (position, velocity) in local NED, or
-        None when the certified field flies (see lpmav.onboard.approach)."""
-        if self.approach is None or self.tm.position_ned is None or self.table.order != 1:
+        """The final approach's setpoint this tick, as (position, velocity) in the mission frame
+        (east, north, up), or None when the certified field flies (see lpmav.onboard.approach)."""
+        if self.approach is None or self.tm.position is None or self.table.order != 1:
             return None
         was = self.approach.active
         sp = self.approach.step(cmd.cell, self._goal_fix(cmd, fixes), self.period_s)
         if sp is None:
             if was:
                 self._event("approach", "final approach ended: the certified field flies")
-            self._target_ned = None
+            self._target = None
             return None
-        n, e, _ = self.tm.position_ned
-        dn, de = frames.mission_velocity_to_ned(sp.target_rel, self.o.origin)
-        new = (n + dn, e + de)
-        if self._target_ned is None:
+        e, n, _ = self.tm.position
+        new = (e + sp.target_rel[0], n + sp.target_rel[1])
+        if self._target is None:
             self._event("approach", f"final approach: position target at the goal, "
                         f"{math.hypot(*sp.target_rel) + sp.reference_m:.2f} m away")
-            self._target_ned = new
+            self._target = new
         else:  # smooth the fix noise out of the target (the target itself hardly moves)
             a = min(1.0, self.period_s / TARGET_SMOOTHING_S)
-            t = self._target_ned
-            self._target_ned = (t[0] + a * (new[0] - t[0]), t[1] + a * (new[1] - t[1]))
+            t = self._target
+            self._target = (t[0] + a * (new[0] - t[0]), t[1] + a * (new[1] - t[1]))
         lim = self.table.params.u_max  # the approach caps it already; the loop enforces it
-        vn, ve = frames.mission_velocity_to_ned((min(lim, max(-lim, sp.velocity[0])),
-                                                 min(lim, max(-lim, sp.velocity[1]))),
-                                                self.o.origin)
-        return ((self._target_ned[0], self._target_ned[1], -self.altitude_m), (vn, ve, 0.0))
+        ve, vn = (min(lim, max(-lim, sp.velocity[0])), min(lim, max(-lim, sp.velocity[1])))
+        return ((self._target[0], self._target[1], self.altitude_m), (ve, vn, 0.0))
 
-    def _send_target(self, p_ned: tuple[float, float, float],
-                     v_ned: tuple[float, float, float]) -> tuple[float, float, float]:
-        self.link.position_setpoint(self._boot_ms(), p_ned, v_ned)
+    def _send_target(self, p: tuple[float, float, float],
+                     v: tuple[float, float, float]) -> Sent:
+        sent = self.link.position_setpoint(self._boot_ms(), p, v)
         self.sent_setpoints += 1
         self._last_stream = self.clock()
-        return v_ned
+        return sent
 
     def _monitor(self, cmd: Command, fixes: dict[int, tuple[float, float]]) -> Check | None:
         """The certificate monitor's check this tick; warns once per cell over its margin."""
@@ -408,35 +408,29 @@ class Flight(Sequences):
             return None
         return fixes.get(self._goal_id)
 
-    def _send_command(self, cmd: Command) -> tuple[float, float, float]:
-        """The command as a local-NED velocity setpoint, altitude held, limits enforced again."""
+    def _send_command(self, cmd: Command) -> Sent:
+        """The command as a velocity setpoint, altitude held, limits enforced again."""
         lim = self.table.params.u_max if self.table.order == 1 else (self.table.params.v_max or 0)
         ve = min(lim, max(-lim, cmd.velocity[0]))
         vn = min(lim, max(-lim, cmd.velocity[1]))
-        north, east = frames.mission_velocity_to_ned((ve, vn), self.o.origin)
-        accel = None
-        if cmd.accel is not None:
-            an, ae = frames.mission_velocity_to_ned(cmd.accel, self.o.origin)
-            accel = (an, ae, 0.0)
-        v = (north, east, self._vertical())
-        self.link.velocity_setpoint(self._boot_ms(), v, accel)
+        sent = self.link.velocity_setpoint(self._boot_ms(), (ve, vn, self._vertical()),
+                                           cmd.accel)
         self.sent_setpoints += 1
         self._last_stream = self.clock()
-        return v
+        return sent
 
-    def _send_hover(self) -> tuple[float, float, float]:
-        v = (0.0, 0.0, self._vertical())
-        self.link.velocity_setpoint(self._boot_ms(), v)
+    def _send_hover(self) -> Sent:
+        sent = self.link.velocity_setpoint(self._boot_ms(), (0.0, 0.0, self._vertical()))
         self.sent_setpoints += 1
         self._last_stream = self.clock()
-        return v
+        return sent
 
     def _vertical(self) -> float:
-        """Down velocity that holds the mission altitude (a proportional loop, +-0.5 m/s)."""
+        """Up velocity that holds the mission altitude (a proportional loop, +-0.5 m/s)."""
         alt = self.tm.altitude_m
         if alt is None or self.clock() - self.tm.position_t > 1.0:
             return 0.0
-        return max(-0.5, min(0.5, -(self.altitude_m - alt)))
+        return max(-0.5, min(0.5, self.altitude_m - alt))
 
     def _fresh_fixes(self, now: float) -> tuple[dict[int, tuple[float, float]], dict[int, float]]:
         if self.o.fixes == "pose":
@@ -450,10 +444,9 @@ class Flight(Sequences):
 
     def _pose_fixes(self, now: float) -> tuple[dict[int, tuple[float, float]], dict[int, float]]:
         """Fixes from LOCAL_POSITION_NED and the table's landmark map (indoor positioning)."""
-        if self.tm.position_ned is None or now - self.tm.position_t > self.o.fix_max_age_s:
+        if self.tm.position is None or now - self.tm.position_t > self.o.fix_max_age_s:
             return {}, {}
-        n, e, _ = self.tm.position_ned
-        p = frames.ned_position_to_mission(n, e, self.o.origin)
+        p = self.tm.position
         age = now - self.tm.position_t
         fixes = {i: (q[0] - p[0], q[1] - p[1]) for i, q in self._landmarks.items()}
         return fixes, {i: age for i in fixes}
@@ -461,8 +454,8 @@ class Flight(Sequences):
     def _velocity(self, now: float) -> tuple[float, float] | None:
         if now - self.tm.position_t > self.o.fix_max_age_s:
             return None
-        n, e, _ = self.tm.velocity_ned
-        return frames.ned_velocity_to_mission(n, e, self.o.origin)
+        v = self.tm.velocity
+        return (v[0], v[1])
 
     def _velocity_or_zero(self, now: float) -> tuple[float, float]:
         return self._velocity(now) or (0.0, 0.0)
@@ -487,7 +480,7 @@ class Flight(Sequences):
                           recover=False)
         # only a landed state sent after we saw the vehicle up there: one from before the takeoff
         # is still the latest if the link lost those sent during the climb
-        if (self.airborne and self.tm.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        if (self.airborne and self.tm.landed_state == "on_ground"
                 and self.tm.landed_state_t > self.airborne_t):
             raise Aborted("the vehicle landed unexpectedly", recover=False)
 
@@ -533,10 +526,10 @@ class Flight(Sequences):
 
     def _handle_all(self) -> None:
         now = self.clock()
-        for msg in self.link.receive():
+        for msg in self.link.decoded(lambda: self.tm.heading_rad):
             self._handle(msg, now)
 
-    def _handle(self, msg: Any, now: float) -> None:
+    def _handle(self, msg: Message, now: float) -> None:
         """One message through the vehicle's filters (lpmav.onboard.vehicle); acts on what it says."""
         u = self.vehicle.handle(msg, now)
         for reason in u.rejects:
@@ -551,18 +544,12 @@ class Flight(Sequences):
         if u.fix is not None:
             self._fix(u.fix, now)
 
-    def _fix(self, msg: Any, now: float) -> None:
-        yaw = self.tm.attitude[2] if self.tm.attitude is not None else None
-        decoded = decode_fix(msg, self.o.origin, yaw)
-        if isinstance(decoded, str):
-            self.link.reject(f"fix rejected: {decoded}")
-            return
-        if not 0 <= decoded.landmark < len(self.table.landmarks):
+    def _fix(self, fix: LandmarkFix, now: float) -> None:
+        if not 0 <= fix.landmark < len(self.table.landmarks):
             self.link.reject("fix of an unknown landmark id")
             return
-        measured = msg.time_usec * 1e-6 if msg.time_usec > 0 else None
-        velocity = self._velocity(now) if self.tm.position_ned is not None else None
-        why = self.gate.offer(decoded.landmark, decoded.fix, received=now, measured=measured,
+        velocity = self._velocity(now) if self.tm.position is not None else None
+        why = self.gate.offer(fix.landmark, fix.fix, received=now, measured=fix.measured_s,
                               velocity=velocity)
         if why is not None:
             self.link.reject(why)
@@ -592,7 +579,7 @@ class Flight(Sequences):
 
     def _log_reject(self, text: str) -> None:
         if self.rec is not None:
-            self.rec.event(time.time_ns(), "rejected", text, "warning")
+            self.rec.event(self.wall_ns(), "rejected", text, "warning")
 
     def _refused_hint(self) -> str:
         refused = self.link.stats.ignored
@@ -610,34 +597,30 @@ class Flight(Sequences):
                level: Literal["info", "warning", "error"] = "info") -> None:
         self.say(f"{kind}: {text}" if kind not in ("autopilot",) else f"autopilot says: {text}")
         if self.rec is not None and kind not in ("cell", "vehicle"):  # the recorder derives those
-            self.rec.event(time.time_ns(), kind, text, level)
+            self.rec.event(self.wall_ns(), kind, text, level)
 
     def _record(self, now: float, fixes: dict[int, tuple[float, float]], ages: dict[int, float],
-                velocity: tuple[float, float] | None, cmd: Command,
-                sent: tuple[float, float, float], target: tuple[float, float, float] | None,
+                velocity: tuple[float, float] | None, cmd: Command, sent: Sent,
                 check: Check | None) -> None:
         if self.rec is None:
             return
-        t = time.time_ns()
+        t = self.wall_ns()
         self.rec.fixes(t, fixes, ages)
         give_v = self.table.order == 2 or self.ctl.response_time_s > 0
-        self.rec.control(t, fixes, velocity if give_v else None, cmd, sent,
-                         target=target)
+        # the setpoint as it went on the wire (the log's schema: local NED), passed through
+        self.rec.control(t, fixes, velocity if give_v else None, cmd, sent.v_ned,
+                         target=sent.p_ned)
         if check is not None:
             self.rec.monitor(t, check.cell, check.residual_m, check.margin_m, check.landmarks,
                              noise_m=check.noise_m, ticks=check.ticks)
 
     def _record_state(self, now: float) -> None:
-        if self.rec is None or self.tm.position_ned is None:
+        if self.rec is None or self.tm.position is None:
             return
-        n, e, d = self.tm.position_ned
-        p = frames.ned_position_to_mission(n, e, self.o.origin)
-        vn, ve, vd = self.tm.velocity_ned
-        v = frames.ned_velocity_to_mission(vn, ve, self.o.origin)
-        roll, pitch, yaw = self.tm.attitude or (0.0, 0.0, 0.0)
-        # the log's attitude is FLU in the mission frame: yaw from mission east, counter-clockwise
-        flu = (roll, -pitch, math.pi / 2 - yaw - self.o.origin.yaw_rad)
-        self.rec.state(time.time_ns(), (p[0], p[1], -d), (v[0], v[1], -vd), flu, self.tm.mode,
+        # the log's attitude is FLU in the mission frame, as the Telemetry holds it; before any
+        # ATTITUDE, level and facing local north (NED yaw 0)
+        flu = self.tm.attitude or (0.0, -0.0, frames.ned_heading_to_mission(0.0, self.o.origin))
+        self.rec.state(self.wall_ns(), self.tm.position, self.tm.velocity, flu, self.tm.mode,
                        self.tm.armed)
 
     def _show(self, cmd: Command, ages: dict[int, float], speed: float) -> None:

@@ -92,6 +92,26 @@ def body_frd_fix_to_mission(forward: float, right: float, yaw_rad: float,
     return local_ned_fix_to_mission(north, east, origin)
 
 
+def ned_heading_to_mission(yaw_rad: float, origin: Origin) -> float:
+    """A NED heading (ATTITUDE.yaw: from north toward east) -> the mission frame's (from the
+    mission x axis, counter-clockwise; not wrapped)."""
+    return math.pi / 2 - yaw_rad - origin.yaw_rad
+
+
+def body_frd_fix_to_mission_by_heading(forward: float, right: float, heading_rad: float) -> Vec2:
+    """A body-FRD offset -> the mission-frame fix (d_east, d_north), for a vehicle whose heading
+    in the mission frame is ``heading_rad`` (``ned_heading_to_mission``): forward lies along the
+    heading, right a quarter turn clockwise from it."""
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    return (c * forward + s * right, s * forward - c * right)
+
+
+def mission_point_to_ned(p: Vec2, origin: Origin) -> Vec2:
+    """A mission-frame point (east, north) -> local (north, east) for a position setpoint."""
+    e, n = mission_to_local_enu(p, origin, point=True)
+    return enu_to_ned(e, n)
+
+
 def mission_velocity_to_ned(v: Vec2, origin: Origin) -> Vec2:
     """A mission-frame velocity (east, north) -> local (north, east) for a setpoint."""
     e, n = mission_to_local_enu(v, origin, point=False)

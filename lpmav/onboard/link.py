@@ -1,5 +1,10 @@
 """MAVLink adapter: pure decode/encode helpers, and a ``Link`` that owns the pymavlink connection.
 
+``decode`` turns each message into a frozen, typed one of ``lpmav.onboard.messages`` in the
+mission frame (``--origin`` applied; LANDING_TARGET fixes in LOCAL_NED or turned from BODY_FRD by
+the heading), and the setpoints take mission-frame vectors: NED exists here and in ``frames``
+only. ``Link.decoded`` gives what arrived, decoded.
+
 Messages from anyone but the configured autopilot (system and component id) are counted and
 ignored; malformed or absurd fixes never reach the controller. MAVLink 2 throughout.
 
@@ -21,20 +26,20 @@ import os
 import select
 import stat
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Protocol
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported: MAVLink 2 framing
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from . import frames
+from . import frames, messages
 from ..errors import LinkError, UsageError
 
-Flavor = Literal["ardupilot", "px4"]
+Flavor = messages.Flavor
 
 #: ArduPilot Copter modes (custom_mode) we use or report.
 COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
@@ -95,32 +100,142 @@ def set_mode_params(flavor: Flavor, name: str) -> tuple[float, float, float]:
     return (flag, float(main), float(sub))
 
 
-@dataclass(frozen=True, slots=True)
-class RawFix:
-    """A decoded LANDING_TARGET: landmark id and the fix in the mission frame (d_east, d_north)."""
-
-    landmark: int
-    fix: tuple[float, float]
-
-
 #: A fix farther than this (m) is not an indoor landmark: rejected as absurd.
 MAX_FIX_M = 1000.0
+#: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
+MAX_POSITION_M = 1.0e5
+MAX_SPEED_M_S = 100.0
+
+_LANDED: dict[int, messages.LandedState] = {
+    mav.MAV_LANDED_STATE_ON_GROUND: "on_ground", mav.MAV_LANDED_STATE_IN_AIR: "in_air",
+    mav.MAV_LANDED_STATE_TAKEOFF: "takeoff", mav.MAV_LANDED_STATE_LANDING: "landing"}
 
 
-def decode_fix(msg: Any, origin: frames.Origin, yaw_rad: float | None) -> RawFix | str:
-    """Decode a LANDING_TARGET into a mission-frame fix, or return why it is rejected."""
+def decode(msg: Any, origin: frames.Origin, heading_rad: float | None) -> messages.Message:
+    """One pymavlink message as the flight sees it (``lpmav.onboard.messages``), in the mission
+    frame placed by ``origin``; ``heading_rad`` is the vehicle's heading in the mission frame
+    (``Attitude.yaw``, None before any), which turns a body-frame fix. Content that cannot be
+    used decodes to a ``Refused`` saying why; messages the flight does not read to ``Other``."""
+    kind, ids = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
+    decoder = _DECODERS.get(kind)
+    if decoder is None:
+        return messages.Other(*ids, kind)
+    out = decoder(msg, ids, origin, heading_rad)
+    return messages.Refused(*ids, kind, out) if isinstance(out, str) else out
+
+
+def _heartbeat(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+               heading_rad: float | None) -> messages.Heartbeat:
+    flavor = flavor_of(msg)
+    return messages.Heartbeat(*ids, flavor,
+                              mode_name(flavor, msg.custom_mode) if flavor is not None else "?",
+                              bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED))
+
+
+def _local_position(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                    heading_rad: float | None) -> messages.LocalPosition | str:
+    why = absurd_position(msg)
+    if why is not None:
+        return why
+    east, north = frames.ned_position_to_mission(msg.x, msg.y, origin)
+    v_east, v_north = frames.ned_velocity_to_mission(msg.vx, msg.vy, origin)
+    return messages.LocalPosition(*ids, int(msg.time_boot_ms), east, north, -msg.z,
+                                  v_east, v_north, -msg.vz)
+
+
+def absurd_position(msg: Any) -> str | None:
+    """Why a LOCAL_POSITION_NED cannot be an indoor vehicle's, or None when it can."""
+    values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+    if not all(math.isfinite(v) for v in values):
+        return "non-finite LOCAL_POSITION_NED"
+    if max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > MAX_SPEED_M_S:
+        return "absurd LOCAL_POSITION_NED"
+    return None
+
+
+def _attitude(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+              heading_rad: float | None) -> messages.Attitude | str:
+    if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
+        return "non-finite ATTITUDE"
+    # FRD body angles in NED -> FLU in the mission frame: yaw from mission east, CCW
+    return messages.Attitude(*ids, int(msg.time_boot_ms), msg.roll, -msg.pitch,
+                             frames.ned_heading_to_mission(msg.yaw, origin))
+
+
+def _landing_target(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                    heading_rad: float | None) -> messages.LandmarkFix | str:
+    why = _fix_problem(msg, heading_rad)
+    if why is not None:
+        return f"fix rejected: {why}"
+    x, y = float(msg.x), float(msg.y)
+    if msg.frame == mav.MAV_FRAME_LOCAL_NED:
+        fix = frames.local_ned_fix_to_mission(x, y, origin)
+    else:
+        assert heading_rad is not None
+        fix = frames.body_frd_fix_to_mission_by_heading(x, y, heading_rad)
+    measured = msg.time_usec * 1e-6 if msg.time_usec > 0 else None
+    return messages.LandmarkFix(*ids, int(msg.target_num), fix[0], fix[1], measured)
+
+
+def _fix_problem(msg: Any, heading_rad: float | None) -> str | None:
+    """Why a LANDING_TARGET gives no fix, or None."""
     if not msg.position_valid:
         return "position not valid"
     x, y = float(msg.x), float(msg.y)
     if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) > MAX_FIX_M:
         return "absurd offset"
-    if msg.frame == mav.MAV_FRAME_LOCAL_NED:
-        return RawFix(int(msg.target_num), frames.local_ned_fix_to_mission(x, y, origin))
-    if msg.frame == mav.MAV_FRAME_BODY_FRD:
-        if yaw_rad is None:
-            return "body frame fix before any ATTITUDE"
-        return RawFix(int(msg.target_num), frames.body_frd_fix_to_mission(x, y, yaw_rad, origin))
-    return f"unsupported frame {msg.frame}"
+    if msg.frame == mav.MAV_FRAME_BODY_FRD and heading_rad is None:
+        return "body frame fix before any ATTITUDE"
+    if msg.frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD):
+        return f"unsupported frame {msg.frame}"
+    return None
+
+
+def _sys_status(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                heading_rad: float | None) -> messages.SysStatus:
+    return messages.SysStatus(*ids, int(msg.onboard_control_sensors_enabled),
+                              int(msg.onboard_control_sensors_health))
+
+
+def _extended_sys_state(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                        heading_rad: float | None) -> messages.ExtendedSysState:
+    return messages.ExtendedSysState(*ids, _LANDED.get(msg.landed_state, "undefined"))
+
+
+def _command_ack(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                 heading_rad: float | None) -> messages.CommandAck:
+    return messages.CommandAck(*ids, int(msg.command), int(msg.result),
+                               int(getattr(msg, "target_system", 0)),
+                               int(getattr(msg, "target_component", 0)))
+
+
+def _param_value(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                 heading_rad: float | None) -> messages.ParamValue:
+    name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+    return messages.ParamValue(*ids, name, float(msg.param_value))
+
+
+def _status_text(msg: Any, ids: tuple[int, int], origin: frames.Origin,
+                 heading_rad: float | None) -> messages.StatusText:
+    text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
+    return messages.StatusText(*ids, text, int(msg.severity))
+
+
+_DECODERS: dict[str, Callable[[Any, tuple[int, int], frames.Origin, float | None],
+                              messages.Message | str]] = {
+    "HEARTBEAT": _heartbeat, "LOCAL_POSITION_NED": _local_position, "ATTITUDE": _attitude,
+    "LANDING_TARGET": _landing_target, "SYS_STATUS": _sys_status,
+    "EXTENDED_SYS_STATE": _extended_sys_state, "COMMAND_ACK": _command_ack,
+    "PARAM_VALUE": _param_value, "STATUSTEXT": _status_text}
+
+
+@dataclass(frozen=True, slots=True)
+class Sent:
+    """A setpoint as it went on the wire (local NED: ``v_ned`` m/s, ``p_ned`` m in the final
+    approach), for the flight log, whose setpoints are recorded as sent."""
+
+    v_ned: tuple[float, float, float]
+    p_ned: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -287,6 +402,35 @@ def _bad_data_reason(msg: Any, check: SignatureCheck | None) -> str:
 
 # --- the link -------------------------------------------------------------------------------
 
+class Port(Protocol):
+    """What a flight uses of its link (``Link`` is one; a test's fake, without sockets, may be
+    another): decoded messages in, commands and mission-frame setpoints out."""
+
+    url: str
+    stats: LinkStats
+    on_reject: Reject | None
+    target_system: int
+    target_component: int
+    origin: frames.Origin
+    mav: Any  # only its srcSystem and srcComponent: lpmav's own ids
+
+    def decoded(self, heading: Callable[[], float | None] = ...,
+                ) -> Iterable[messages.Message]: ...
+    def wait_readable(self, timeout_s: float) -> None: ...
+    def reject(self, reason: str, raw: bytes = b"") -> None: ...
+    def heartbeat(self) -> None: ...
+    def request_param(self, name: str) -> None: ...
+    def set_message_interval(self, msg_id: int, rate_hz: float) -> None: ...
+    def set_mode(self, flavor: Flavor, name: str) -> None: ...
+    def arm(self, arm: bool = True) -> None: ...
+    def takeoff(self, altitude_m: float) -> None: ...
+    def land(self) -> None: ...
+    def velocity_setpoint(self, t_boot_ms: int, v: tuple[float, float, float],
+                          accel: tuple[float, float] | None = None) -> Sent: ...
+    def position_setpoint(self, t_boot_ms: int, p: tuple[float, float, float],
+                          v: tuple[float, float, float]) -> Sent: ...
+
+
 #: Datagrams read per ``receive`` at most, so a flood cannot hold the loop.
 MAX_DATAGRAMS = 2000
 _UDP_MAX = 65535
@@ -306,7 +450,8 @@ class Link:
 
     def __init__(self, url: str, *, source_system: int = 255, source_component: int = 191,
                  tap: Tap | None = None, signing_key: bytes | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 origin: frames.Origin = frames.Origin()) -> None:
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=source_component,
@@ -331,6 +476,7 @@ class Link:
         self.peer: tuple[str, int] | None = None  # where the autopilot's heartbeats come from
         self._clock = clock
         self._peer_heard = -math.inf
+        self.origin = origin  # where the mission frame lies in the vehicle's local frame
 
     def _setup_signing(self, key: bytes) -> None:
         if len(key) != 32:
@@ -380,6 +526,15 @@ class Link:
             if self._accept(msg):
                 out.append(msg)
         return out
+
+    def decoded(self, heading: Callable[[], float | None] = lambda: None
+                 ) -> Iterator[messages.Message]:
+        """Every message waiting (``receive``), each decoded (``decode``) in the mission frame
+        as it is taken, with the vehicle's heading then (``heading()``, mission frame): a
+        body-frame fix after an ATTITUDE of the same read is turned by that ATTITUDE's heading
+        once the flight has taken it."""
+        for msg in self.receive():
+            yield decode(msg, self.origin, heading())
 
     def _receive_datagrams(self) -> list[Any]:
         out: list[Any] = []
@@ -493,25 +648,32 @@ class Link:
     def land(self) -> None:
         self.command(mav.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0.0)
 
-    def velocity_setpoint(self, t_boot_ms: int, v_ned: tuple[float, float, float],
-                          a_ned: tuple[float, float, float] | None = None) -> Any:
-        """SET_POSITION_TARGET_LOCAL_NED with velocity (and acceleration); returns the message."""
-        mask = MASK_VELOCITY if a_ned is None else MASK_VELOCITY_ACCEL
-        a = a_ned or (0.0, 0.0, 0.0)
-        msg = self.mav.set_position_target_local_ned_encode(
+    def velocity_setpoint(self, t_boot_ms: int, v: tuple[float, float, float],
+                          accel: tuple[float, float] | None = None) -> Sent:
+        """SET_POSITION_TARGET_LOCAL_NED with a mission-frame velocity ``v`` (east, north, up
+        m/s) and, for order 2, a horizontal acceleration (east, north m/s^2)."""
+        north, east = frames.mission_velocity_to_ned(v[:2], self.origin)
+        v_ned = (north, east, 0.0 - v[2])  # 0.0 - : never a -0.0 on the wire
+        a_ned = (0.0, 0.0, 0.0)
+        if accel is not None:
+            an, ae = frames.mission_velocity_to_ned(accel, self.origin)
+            a_ned = (an, ae, 0.0)
+        mask = MASK_VELOCITY if accel is None else MASK_VELOCITY_ACCEL
+        self.send(self.mav.set_position_target_local_ned_encode(
             t_boot_ms & 0xFFFFFFFF, self.target_system, self.target_component,
-            mav.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0, v_ned[0], v_ned[1], v_ned[2],
-            a[0], a[1], a[2], 0.0, 0.0)
-        self.send(msg)
-        return msg
+            mav.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0, *v_ned, *a_ned, 0.0, 0.0))
+        return Sent(v_ned)
 
-    def position_setpoint(self, t_boot_ms: int, p_ned: tuple[float, float, float],
-                          v_ned: tuple[float, float, float]) -> Any:
-        """SET_POSITION_TARGET_LOCAL_NED with a position and a velocity feed-forward (both
-        autopilots then close their own position loop); returns the message."""
-        msg = self.mav.set_position_target_local_ned_encode(
+    def position_setpoint(self, t_boot_ms: int, p: tuple[float, float, float],
+                          v: tuple[float, float, float]) -> Sent:
+        """SET_POSITION_TARGET_LOCAL_NED with a mission-frame position ``p`` (east, north, up m)
+        and a velocity feed-forward ``v`` (east, north, up m/s): both autopilots then close
+        their own position loop."""
+        pn, pe = frames.mission_point_to_ned(p[:2], self.origin)
+        vn, ve = frames.mission_velocity_to_ned(v[:2], self.origin)
+        p_ned, v_ned = (pn, pe, 0.0 - p[2]), (vn, ve, 0.0 - v[2])
+        self.send(self.mav.set_position_target_local_ned_encode(
             t_boot_ms & 0xFFFFFFFF, self.target_system, self.target_component,
-            mav.MAV_FRAME_LOCAL_NED, MASK_POSITION_VELOCITY, p_ned[0], p_ned[1], p_ned[2],
-            v_ned[0], v_ned[1], v_ned[2], 0.0, 0.0, 0.0, 0.0, 0.0)
-        self.send(msg)
-        return msg
+            mav.MAV_FRAME_LOCAL_NED, MASK_POSITION_VELOCITY, *p_ned, *v_ned,
+            0.0, 0.0, 0.0, 0.0, 0.0))
+        return Sent(v_ned, p_ned)

@@ -1,6 +1,7 @@
 """The vehicle as the link reports it, and the filters every message passes on the way in.
 
-``Vehicle.handle(msg, now)`` updates the ``Telemetry`` from one decoded MAVLink message and says
+``Vehicle.handle(msg, now)`` updates the ``Telemetry`` from one decoded message (a typed value of
+``lpmav.onboard.messages``, mission frame, as ``lpmav.onboard.link.decode`` makes it) and says
 what the flight has to do about it (an ``Update``): what was refused and why, what to record as
 an event, whether a new position arrived, and a fix to offer the fix gate. No I/O: the flight
 does the sending, recording and counting. The filters:
@@ -12,23 +13,20 @@ does the sending, recording and counting. The filters:
   minute, while telemetry comes at 10-50 Hz); the HEARTBEAT still gives mode and arming;
 - ordering: telemetry older than what is held (by time since boot) is refused; time since boot
   that goes back by more than ``REBOOT_BACKSTEP_MS`` is a reboot;
-- sanity: non-finite or absurd positions and attitudes are refused before they move a clock.
+- sanity: non-finite or absurd positions and attitudes (judged by the decoder: ``Refused``)
+  are refused before they move a clock.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
-from .link import Flavor, flavor_of, mode_name
+from . import messages as m
+from .messages import Flavor, LandedState
 
 Level = Literal["info", "warning", "error"]
 
-#: Telemetry beyond these is not an indoor vehicle (m, m/s): refused as absurd.
-MAX_POSITION_M = 1.0e5
-MAX_SPEED_M_S = 100.0
 #: Time since boot that goes back by more than this (ms) is an autopilot reboot, not reordering.
 REBOOT_BACKSTEP_MS = 1000
 #: Why a LANDING_TARGET from anyone but the fix source (the autopilot, or --fix-source) is refused.
@@ -39,7 +37,7 @@ TEXTS_KEPT = 20
 
 @dataclass
 class Telemetry:
-    """The vehicle as the link reports it (local NED as received)."""
+    """The vehicle as the link reports it, in the mission frame (ENU metres, m/s, FLU radians)."""
 
     flavor: Flavor | None = None
     sysid: int = 0
@@ -49,11 +47,11 @@ class Telemetry:
     heartbeat_t: float = -math.inf
     alive_t: float = -math.inf  # when anything from the autopilot last arrived
     heartbeats: int = 0
-    position_ned: tuple[float, float, float] | None = None
-    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position: tuple[float, float, float] | None = None  # east, north, up
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # east, north, up
     position_t: float = -math.inf
-    attitude: tuple[float, float, float] | None = None
-    landed_state: int = 0
+    attitude: tuple[float, float, float] | None = None  # roll, pitch, yaw (FLU, mission frame)
+    landed_state: LandedState = "undefined"
     landed_state_t: float = -math.inf
     boot_ms: dict[str, int] = field(default_factory=dict)  # newest time_boot_ms, by message
     rebooted: str | None = None
@@ -66,7 +64,12 @@ class Telemetry:
 
     @property
     def altitude_m(self) -> float | None:
-        return -self.position_ned[2] if self.position_ned is not None else None
+        return self.position[2] if self.position is not None else None
+
+    @property
+    def heading_rad(self) -> float | None:
+        """The heading in the mission frame (from the mission x axis, counter-clockwise)."""
+        return self.attitude[2] if self.attitude is not None else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,8 +78,8 @@ class Update:
 
     rejects: tuple[str, ...] = ()
     events: tuple[tuple[str, str, Level], ...] = ()
-    position: bool = False  # a new LOCAL_POSITION_NED is held
-    fix: Any = None  # a LANDING_TARGET from the fix source, to decode and gate
+    position: bool = False  # a new LocalPosition is held
+    fix: m.LandmarkFix | None = None  # a fix from the fix source, to gate
     first_contact: bool = False  # this heartbeat pinned the autopilot
 
 
@@ -95,101 +98,99 @@ class Vehicle:
         self.our_ids = our_ids
         self.tm = Telemetry()
 
-    def handle(self, msg: Any, now: float) -> Update:
+    def handle(self, msg: m.Message, now: float) -> Update:
         tm = self.tm
-        kind = msg.get_type()
-        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        kind = msg.kind
+        src, comp = msg.sysid, msg.compid
         first = False
         if tm.flavor is None:
-            if kind == "HEARTBEAT" and flavor_of(msg) is not None and (
+            if isinstance(msg, m.Heartbeat) and msg.flavor is not None and (
                     self.want_sysid is None or src == self.want_sysid) and (
                     self.want_compid is None or comp == self.want_compid):
-                tm.flavor = flavor_of(msg)
+                tm.flavor = msg.flavor
                 tm.sysid, tm.compid = src, comp
                 self.fix_source = self.fix_source or (src, comp)
                 first = True
-            elif kind == "HEARTBEAT" and flavor_of(msg) is not None:
+            elif isinstance(msg, m.Heartbeat) and msg.flavor is not None:
                 return Update(rejects=("heartbeat of an autopilot other than --sysid/--compid",))
             else:
                 return _NOTHING
         if kind == "LANDING_TARGET":
             if (src, comp) == (tm.sysid, tm.compid):
                 tm.alive_t = now
-            if (src, comp) == self.fix_source:
-                return Update(fix=msg)
-            return Update(rejects=(FIX_NOT_FROM_SOURCE,))
+            if (src, comp) != self.fix_source:
+                return Update(rejects=(FIX_NOT_FROM_SOURCE,))
+            if isinstance(msg, m.Refused):
+                return Update(rejects=(msg.reason,))
+            assert isinstance(msg, m.LandmarkFix)
+            return Update(fix=msg)
         if src != tm.sysid or comp != tm.compid:
             return Update(rejects=("from another system or component",))
         tm.alive_t = now  # the link lives on any message: HEARTBEATs come only at 1 Hz
         tm.seen_t[kind] = now
-        if kind == "HEARTBEAT":
-            if flavor_of(msg) != tm.flavor:
+        return self._from_autopilot(msg, now, first)
+
+    def _from_autopilot(self, msg: m.Message, now: float, first: bool) -> Update:
+        tm = self.tm
+        if isinstance(msg, m.Refused):  # judged before the time: it must not move the clock
+            return Update(rejects=(msg.reason,))
+        if isinstance(msg, m.Heartbeat):
+            if msg.flavor != tm.flavor:
                 return Update(rejects=(
                     "heartbeat of another autopilot type from the autopilot's ids",))
             return self._heartbeat(msg, now, first)
-        if kind == "LOCAL_POSITION_NED":
-            # judge the values before the time: an absurd message must not move the clock
-            why = absurd_position(msg)
-            if why is not None:
-                return Update(rejects=(why,))
-            late = self._late(msg, kind)
+        if isinstance(msg, m.LocalPosition):
+            late = self._late(msg.boot_ms, msg.kind)
             if late is not None:
                 return Update(rejects=(late,))
-            tm.position_ned = (msg.x, msg.y, msg.z)
-            tm.velocity_ned = (msg.vx, msg.vy, msg.vz)
+            tm.position, tm.velocity = msg.position, msg.velocity
             tm.position_t = now
             return Update(position=True)
-        if kind == "ATTITUDE":
-            if not all(math.isfinite(v) for v in (msg.roll, msg.pitch, msg.yaw)):
-                return Update(rejects=("non-finite ATTITUDE",))
-            late = self._late(msg, kind)
+        if isinstance(msg, m.Attitude):
+            late = self._late(msg.boot_ms, msg.kind)
             if late is not None:
                 return Update(rejects=(late,))
             tm.attitude = (msg.roll, msg.pitch, msg.yaw)
-        elif kind == "SYS_STATUS":
-            tm.sensors = (msg.onboard_control_sensors_enabled, msg.onboard_control_sensors_health)
-        elif kind == "EXTENDED_SYS_STATE":
-            tm.landed_state, tm.landed_state_t = msg.landed_state, now
-        elif kind == "COMMAND_ACK":
+        elif isinstance(msg, m.SysStatus):
+            tm.sensors = (msg.sensors_enabled, msg.sensors_health)
+        elif isinstance(msg, m.ExtendedSysState):
+            tm.landed_state, tm.landed_state_t = msg.landed, now
+        elif isinstance(msg, m.CommandAck):
             if not self._for_us(msg):
                 return Update(rejects=("COMMAND_ACK addressed to another system",))
             tm.acks[msg.command] = (msg.result, now)
-        elif kind == "PARAM_VALUE":
-            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
-            if name and math.isfinite(msg.param_value):
-                tm.params[name] = float(msg.param_value)
-        elif kind == "STATUSTEXT":
-            text = msg.text.rstrip("\x00") if isinstance(msg.text, str) else str(msg.text)
-            tm.texts.append(text)
+        elif isinstance(msg, m.ParamValue):
+            if msg.name and math.isfinite(msg.value):
+                tm.params[msg.name] = msg.value
+        elif isinstance(msg, m.StatusText):
+            tm.texts.append(msg.text)
             tm.text_count += 1
             del tm.texts[:-TEXTS_KEPT]
-            return Update(events=(("autopilot", text,
-                                   "warning" if msg.severity <= 4 else "info"),))
+            return Update(events=(("autopilot", msg.text,
+                                   "warning" if msg.warning else "info"),))
         return _NOTHING
 
-    def _heartbeat(self, msg: Any, now: float, first: bool) -> Update:
+    def _heartbeat(self, msg: m.Heartbeat, now: float, first: bool) -> Update:
         tm = self.tm
-        assert tm.flavor is not None
-        mode = mode_name(tm.flavor, msg.custom_mode)
-        armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         events: tuple[tuple[str, str, Level], ...] = ()
-        if tm.heartbeats and (mode != tm.mode or armed != tm.armed):
-            events = (("vehicle", f"mode {mode}, {'armed' if armed else 'disarmed'}", "info"),)
-        tm.mode, tm.armed = mode, armed
+        if tm.heartbeats and (msg.mode != tm.mode or msg.armed != tm.armed):
+            state = "armed" if msg.armed else "disarmed"
+            events = (("vehicle", f"mode {msg.mode}, {state}", "info"),)
+        tm.mode, tm.armed = msg.mode, msg.armed
         tm.heartbeat_t = now
         tm.heartbeats += 1
         return Update(events=events, first_contact=first)
 
-    def _for_us(self, ack: Any) -> bool:
+    def _for_us(self, ack: m.CommandAck) -> bool:
         """A COMMAND_ACK for us, or for everyone (MAVLink 1 acks carry no target: 0)."""
-        system, component = getattr(ack, "target_system", 0), getattr(ack, "target_component", 0)
-        return system in (0, self.our_ids[0]) and component in (0, self.our_ids[1])
+        return ack.target_system in (0, self.our_ids[0]) and \
+            ack.target_component in (0, self.our_ids[1])
 
-    def _late(self, msg: Any, kind: str) -> str | None:
+    def _late(self, ms: int, kind: str) -> str | None:
         """Why telemetry is not newer than what is held (by time since boot), or None; notes a
         reboot when that time goes back by more than reordering could explain."""
         tm = self.tm
-        ms, last = int(msg.time_boot_ms), tm.boot_ms.get(kind)
+        last = tm.boot_ms.get(kind)
         if last is not None and ms < last - REBOOT_BACKSTEP_MS and tm.rebooted is None:
             tm.rebooted = f"its time since boot went back from {last / 1000:.1f} s to " \
                           f"{ms / 1000:.1f} s"
@@ -197,13 +198,3 @@ class Vehicle:
             return "telemetry out of order or repeated"
         tm.boot_ms[kind] = ms
         return None
-
-
-def absurd_position(msg: Any) -> str | None:
-    """Why a LOCAL_POSITION_NED cannot be an indoor vehicle's, or None when it can."""
-    values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-    if not all(math.isfinite(v) for v in values):
-        return "non-finite LOCAL_POSITION_NED"
-    if max(map(abs, values[:3])) > MAX_POSITION_M or max(map(abs, values[3:])) > MAX_SPEED_M_S:
-        return "absurd LOCAL_POSITION_NED"
-    return None
