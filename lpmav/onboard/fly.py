@@ -19,6 +19,12 @@ The parts: ``lpmav.onboard.vehicle`` (telemetry and its filters), ``lpmav.onboar
 start and stop sequences), ``lpmav.onboard.approach`` (the final approach near the goal),
 ``lpmav.onboard.watchdog`` (no progress in a cell) and ``lpmav.onboard.monitor`` (the world against the
 certificate); this module is the loop that ties them to the link at ``rate_hz``.
+
+The loop's I/O is passed in: the link is a ``lpmav.onboard.link.Port`` (what arrives, decoded
+into the typed, mission-frame messages of ``lpmav.onboard.messages``; setpoints out as
+mission-frame vectors), the clock (``clock``, rates and timeouts) and the log's clock
+(``wall_ns``). Nothing here sees a pymavlink message or a NED vector, so a test drives the whole
+flight with a fake clock and a fake port that collects the setpoints (``tests/test_fly_loop.py``).
 """
 from __future__ import annotations
 
@@ -29,8 +35,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from . import frames
 from .control import Command, Controller
 from .approach import FinalApproach
@@ -38,7 +42,7 @@ from .autopilot import SETPOINT_TIMEOUT_PARAM, Aborted, Outcome, Sequences
 from .fixgate import FixGate, GateOptions
 from .laps import LapCounter
 from ..gains import GainTable, GoalExit, GoalObjective, PatrolObjective
-from .link import Port, Sent, guided_mode
+from .link import MESSAGE_IDS, Port, Sent, guided_mode
 from .loopstats import LoopStats
 from .monitor import CertificateMonitor, Check
 from .messages import LandmarkFix, Message
@@ -140,7 +144,8 @@ class Recorder(Protocol):
 
 
 class Flight(Sequences):
-    """One flight of a gain table over a link. ``run()`` returns the Outcome."""
+    """One flight of a gain table over a link (a ``Port``: ``Link``, or a test's fake). ``run()``
+    returns the Outcome. ``clock``: monotonic seconds; ``wall_ns``: the log's timestamps."""
 
     o: FlyOptions
 
@@ -227,11 +232,9 @@ class Flight(Sequences):
                               recover=False)
             self._pump(0.1)
         self.link.target_system, self.link.target_component = self.tm.sysid, self.tm.compid
-        self._streams = {"LOCAL_POSITION_NED": (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                                                max(20.0, self.o.rate_hz)),
-                         "ATTITUDE": (mav.MAVLINK_MSG_ID_ATTITUDE, 20.0),
-                         "EXTENDED_SYS_STATE": (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
-                         "SYS_STATUS": (mav.MAVLINK_MSG_ID_SYS_STATUS, 1.0)}
+        rates = {"LOCAL_POSITION_NED": max(20.0, self.o.rate_hz), "ATTITUDE": 20.0,
+                 "EXTENDED_SYS_STATE": 2.0, "SYS_STATUS": 1.0}
+        self._streams = {name: (MESSAGE_IDS[name], hz) for name, hz in rates.items()}
         self._request_streams(self.clock(), everything=True)
         timeout_param = SETPOINT_TIMEOUT_PARAM[self.tm.flavor]
         self.link.request_param(timeout_param)

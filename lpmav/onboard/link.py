@@ -61,6 +61,13 @@ MASK_VELOCITY_ACCEL = 3079
 MASK_POSITION_VELOCITY = 3520
 
 
+#: Message ids of the telemetry a flight asks for (SET_MESSAGE_INTERVAL), by name.
+MESSAGE_IDS = {"LOCAL_POSITION_NED": mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+               "ATTITUDE": mav.MAVLINK_MSG_ID_ATTITUDE,
+               "EXTENDED_SYS_STATE": mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+               "SYS_STATUS": mav.MAVLINK_MSG_ID_SYS_STATUS}
+
+
 def flavor_of(heartbeat: Any) -> Flavor | None:
     """The autopilot flavor of a HEARTBEAT, or None for non-autopilots (GCS, cameras)."""
     if heartbeat.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
