@@ -30,7 +30,7 @@ def gains_for(path: Path) -> Path:
     CACHE.mkdir(exist_ok=True)
     out = CACHE / path.name
     # planned again when the mission or any lpmav module is newer than the cached table
-    newest = max(f.stat().st_mtime for f in [source, *(ROOT / "lpmav").glob("*.py")])
+    newest = max(f.stat().st_mtime for f in [source, *(ROOT / "lpmav").rglob("*.py")])
     if not out.exists() or out.stat().st_mtime < newest:
         gains.save(plan.plan(mission.load(source)).table, out)
     return out
