@@ -71,10 +71,11 @@ def test_layer_along_a_ragged_wall_keeps_its_depth(seed: int) -> None:
             assert depth >= LAYER_FLOOR * clearance * 0.95, (cell, depth)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 not done: the room's south-west corner cell, "
-                   "between the ragged wall's first short edge and the west wall, is infeasible "
-                   "with clearance 0.3 (at most 0.228 m); re-splitting does not save it")
 def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal() -> None:
+    """Its corners (a ragged wall's 0.3 m edges turning 10-30 degrees beside a room corner) once
+    made layer cells 0.14 m deep (their spurs met), infeasible with clearance 0.3 (at most
+    0.18-0.23 m); the short edges' vertices now lose their spurs to the corner's cell
+    (``geometry._absorbed``)."""
     mission = parse(_ragged_room(3), source="room.yaml")
     result = plan(mission)
     for c in result.table.cells:

@@ -9,6 +9,7 @@ shared edge first) within ``max_cell_size`` (cell diameter), every shared vertex
 """
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 from collections.abc import Sequence
@@ -189,6 +190,9 @@ THROAT_MAX = 2.5
 THROAT_END = 0.05
 #: |sin| of the turn at each end of a jamb: the wall turns back by at least 45 degrees there.
 JAMB_TURN = math.sin(math.radians(45.0))
+#: A throat runs on this many clearances beyond each jamb end, narrowed by one clearance: a
+#: 45 degree taper from the jamb's corner.
+TAPER = 1.5
 
 
 class _NoThroats(Exception):
@@ -265,7 +269,7 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
                 continue
             if across < 2 * clearance + THROAT_END:
                 continue  # narrower than its barriers allow: a narrow place, not a throat
-            ext = _continued(quad, LAYER_FLOOR * clearance, clearance)
+            ext = _continued(quad, TAPER * clearance, clearance)
             ext_poly = ShPolygon(ext)
             if not ext_poly.is_valid or not free.covers(ext_poly.buffer(-100 * tol)) or (
                     free.boundary.intersection(ext_poly).length
@@ -357,20 +361,26 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
 
     step = limit / 2 if limit is not None else math.inf
     rings = _wall_rings(free, step, goal, tol)
-    offsets = _layer(free, rings, limit, goal, clearance, fixed, deep=deep)
-    quads: dict[tuple[Point, Point], list[Point]] = {}  # inner (offset) edge -> its quad
+    absorbed = _absorbed(rings, ABSORB_DEPTH * clearance, fixed, goal) if deep else set()
+    spurred = [[v for v in ring if v not in absorbed] for ring in rings]
+    offsets = _layer(free, spurred, limit, goal, clearance, fixed, deep=deep)
+    # inner (offset) edge -> its cell: the wall run between two spurs, then the inner edge
+    quads: dict[tuple[Point, Point], list[Point]] = {}
     links: dict[Point, Point] = {}  # inner edges without a quad: a throat's ends
-    for ring, offset in zip(rings, offsets):
-        n = len(ring)
+    for ring, spur_ring, offset in zip(rings, spurred, offsets):
+        n = len(spur_ring)
+        at = {v: k for k, v in enumerate(ring)}
         for k in range(n):
             a, b = offset[k], offset[(k + 1) % n]
-            v, w = ring[k], ring[(k + 1) % n]
+            v, w = spur_ring[k], spur_ring[(k + 1) % n]
             if a == v or b == w or a == b:  # an edge of a throat's end or continuation
                 if a != b:
                     links[a] = b
                 continue
-            for q in _halved_to(limit, [v, w, b, a]):
-                quads[(q[3], q[2])] = q
+            run = [ring[(at[v] + j) % len(ring)]
+                   for j in range((at[w] - at[v]) % len(ring) + 1)]
+            for q in _halved_to(limit, [*run, b, a]):
+                quads[(q[-1], q[-2])] = q
     offsets = _inner_rings(rings, quads, links)
     corners = _corner_cells(quads, fixed)  # after: it moves the quads' wall ends off the corners
     inner = ShPolygon(offsets[0], offsets[1:])
@@ -399,7 +409,7 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
             # halve the quad: a midpoint on its inner edge alone would be a straight vertex
             # beside a face that may be an exit (S_l = 0 there)
             for q in _halves(quads.pop((a, b))):
-                quads[(q[3], q[2])] = q
+                quads[(q[-1], q[-2])] = q
             pts.add(_mid(a, b))
     else:
         raise MissionError("", "map", _TRIANGULATION_FAILED)
@@ -413,31 +423,48 @@ CORNER_TURN = 0.5
 def _corner_cells(quads: dict[tuple[Point, Point], list[Point]],
                   fixed: dict[Point, Point]) -> list[list[Point]]:
     """At a convex wall corner (the free space turns left by CORNER_TURN or more), one cell
-    holding both walls: the feet of the corner's spur end on the two walls, the corner and the
-    spur end; the two quads beside it end at the feet, square to their walls.
+    holding both walls: the feet of the corner's spur end on the two walls, the corner (and the
+    wall vertices between it and the feet, where a layer cell's wall is a run of short edges)
+    and the spur end; the two layer cells beside it end at the feet, square to their walls.
 
     Two quads meeting on the corner's bisector each keep their own wall's clearance only up to
     the bisector, and exactly there: a vehicle riding one wall's barrier into the corner crosses
     the bisector on the other quad's barrier line, and one control period's overshoot puts it in
-    that quad's band (measured on the imported office: 0.22 m of a 0.25 m clearance). The quads
+    that quad's band (measured on the imported office: 0.22 m of a 0.25 m clearance). The cells
     are changed in place (same inner edges); the corner cells are returned."""
-    ending = {q[1]: key for key, q in quads.items()}    # wall vertex -> quad whose wall ends there
+    ending = {q[-3]: key for key, q in quads.items()}  # wall vertex -> cell whose wall ends there
     starting = {q[0]: key for key, q in quads.items()}  # ... whose wall starts there
     out = []
     for v in sorted(set(ending) & set(starting)):
         k1, k2 = ending[v], starting[v]
         q1, q2 = quads[k1], quads[k2]
-        o = q1[2]
-        if v in fixed or q2[3] != o or o == v:
+        o = q1[-2]
+        if v in fixed or q2[-1] != o or o == v:
             continue
-        u, w = q1[0], q2[1]
-        if _turn(u, v, w) < CORNER_TURN:
+        run1, run2 = q1[:-2], q2[:-2]  # run1 ends at v, run2 starts there
+        if _turn(run1[-2], v, run2[1]) < CORNER_TURN:
             continue
-        f1, t1 = _foot(o, u, v)
-        f2, t2 = _foot(o, v, w)
-        if not (0.25 < t1 < 0.999 and 0.001 < t2 < 0.75):
+        cut1 = cut2 = None
+        for j in range(len(run1) - 2, -1, -1):  # the foot of o on run1, from v back
+            f, t = _foot(o, run1[j], run1[j + 1])
+            if t >= 0.999:
+                break
+            if t > (0.25 if j == 0 else 0.05):
+                cut1 = (j, f)
+                break
+        for j in range(len(run2) - 1):  # ... and on run2, from v on
+            f, t = _foot(o, run2[j], run2[j + 1])
+            if t <= 0.001:
+                break
+            if t < (0.75 if j == len(run2) - 2 else 0.95):
+                cut2 = (j, f)
+                break
+        if cut1 is None or cut2 is None:
             continue
-        new1, corner, new2 = [u, f1, o, q1[3]], [f1, v, f2, o], [f2, w, q2[2], o]
+        (j1, f1), (j2, f2) = cut1, cut2
+        new1 = [*run1[:j1 + 1], f1, o, q1[-1]]
+        corner = [f1, *run1[j1 + 1:], *run2[1:j2 + 1], f2, o]
+        new2 = [f2, *run2[j2 + 1:], q2[-2], o]
         if all(_strictly_convex(c) for c in (new1, corner, new2)):
             quads[k1], quads[k2] = new1, new2
             out.append(corner)
@@ -483,10 +510,14 @@ def _mid(p: Point, q: Point) -> Point:
 
 
 def _halves(quad: list[Point]) -> list[list[Point]]:
-    """A layer quad [v, w, b, a] (wall v-w, inner edge b-a) cut in two across the middle."""
-    v, w, b, a = quad
-    f, m = _mid(v, w), _mid(a, b)
-    return [[v, f, m, a], [f, w, b, m]]
+    """A layer cell [v, ..., w, b, a] (wall run v-...-w, inner edge b-a) cut in two across the
+    middle: from the middle of its inner edge to the middle of the run's middle edge (a chord
+    of a convex cell leaves two convex pieces; a straight wall vertex, see ``_absorbed``)."""
+    run, b, a = quad[:-2], quad[-2], quad[-1]
+    m = _mid(a, b)
+    k = (len(run) - 2) // 2  # the middle edge, cut at its middle: a straight wall vertex
+    f = _mid(run[k], run[k + 1])
+    return [[*run[:k + 1], f, m, a], [f, *run[k + 1:], b, m]]
 
 
 def _halved_to(limit: float | None, quad: list[Point]) -> list[list[Point]]:
@@ -504,7 +535,7 @@ def _inner_rings(rings: list[list[Point]], quads: dict[tuple[Point, Point], list
     after.update(links or {})
     first: dict[Point, Point] = {}  # wall vertex -> inner vertex of the first quad starting there
     for q in quads.values():
-        first.setdefault(q[0], q[3])
+        first.setdefault(q[0], q[-1])
     out = []
     for ring in rings:
         start = next(first[v] for v in ring if v in first)
@@ -586,14 +617,18 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         offsets = [[fixed[v] if v in fixed else (v[0] + l * f * m[0], v[1] + l * f * m[1])
                     for v, (m, f), l in zip(r, d, ls)]
                    for r, d, ls in zip(rings, dirs, depth)]
-        hard, soft = _layer_clashes(rings, offsets, inside, fixed)
+        hard, soft, deep_side = _layer_clashes(rings, offsets, inside, fixed)
         bad = {(i, k) for i, k in hard if rings[i][k] not in fixed}
         soft = {(i, k) for i, k in soft if rings[i][k] not in fixed
                 and depth[i][k] > soft_floor[i][k] * (1 + 1e-9)}
-        if not bad and not soft:
+        deep_side = {(i, k) for i, k in deep_side - soft if rings[i][k] not in fixed
+                     and depth[i][k] > floors[i][k] * (1 + 1e-9)}
+        if not bad and not soft and not deep_side:
             return offsets
         for ring_i, k in soft - bad:
             depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, soft_floor[ring_i][k])
+        for ring_i, k in deep_side - bad:  # down to its floor: the other spur stays
+            depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, floors[ring_i][k])
         # shrink gently, down to the floor first; a spur that keeps clashing at its floor for
         # CLASH_PATIENCE rounds (the other spur of the clash had room to give) lowers it: a quad
         # thinner than the clearance leaves its neighbours in the band
@@ -606,6 +641,114 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         for key in set(stuck) - bad:
             del stuck[key]
     return offsets
+
+
+#: Spurs from neighbouring convex wall vertices that would meet nearer the wall than this many
+#: clearances are too close: the one of the two that turns less loses its spur (``_absorbed``).
+ABSORB_DEPTH = 2.0
+#: A convex wall vertex turning less than this (radians) loses its spur where it can.
+ABSORB_TURN = math.radians(30.0)
+
+
+def _absorbed(rings: list[list[Point]], depth: float, fixed: dict[Point, Point] | None,
+              goal: Point | None) -> set[Point]:
+    """Convex wall vertices that get no spur: their layer cell spans the wall run through them.
+
+    Two reasons. A spur between two layer cells at a convex vertex (the free space turns left
+    there) is the bisector of two walls whose barrier lines cross on it: a vehicle riding one
+    cell's barrier line into the next is on the next one's line at the spur and, one control
+    step later, in its band (a ragged wall's 8 degree turn: 0.2 mm). A cell that holds both
+    walls keeps both barriers. So every convex vertex turning less than ABSORB_TURN loses its
+    spur where it can (larger turns get a corner cell, ``_corner_cells``); at a reflex vertex
+    the next wall turns away and a spur is harmless. And spurs along the bisectors of two
+    neighbouring convex vertices (a room's corner and the short ragged edge beside it) converge,
+    and meet at ``L / (tan(t1 / 2) + tan(t2 / 2))`` from a wall edge of length L between turns
+    t1 and t2: a short edge beside a corner leaves room only for a layer a few cm deep, whose
+    cells hold no point clear of both walls (infeasible with a clearance). Where two spurs would
+    meet nearer than ``depth``, the vertex that turns less is absorbed (the other if it may not
+    be), the nearest meeting first. The layer is then made along the chord between the kept
+    vertices, and the cell on that chord keeps the absorbed vertices on its wall (convex: they
+    turn left). Throat vertices, their neighbours and the goal keep their spurs, and so does a
+    vertex whose absorption would leave a cell turning less than QUAD_TURN at a spur's foot."""
+    fixed = fixed or {}
+    out: set[Point] = set()
+    if depth <= 0:
+        return out
+    for ring in rings:
+        n = len(ring)
+        if n < 4:
+            continue
+        turns = [_signed_turn(ring[k - 1], ring[k], ring[(k + 1) % n]) for k in range(n)]
+        prev = [(k - 1) % n for k in range(n)]
+        nxt = [(k + 1) % n for k in range(n)]
+        alive = [True] * n
+        count = [n]
+
+        def absorb(x: int) -> bool:
+            if count[0] <= 3 or not (1e-6 < turns[x]) or not _absorbable(ring, prev, nxt, x,
+                                                                       fixed, goal):
+                return False
+            a, b = prev[x], nxt[x]
+            nxt[a], prev[b] = b, a
+            alive[x] = False
+            count[0] -= 1
+            out.add(ring[x])
+            return True
+
+        def kept_turn(k: int) -> float:
+            return _signed_turn(ring[prev[k]], ring[k], ring[nxt[k]])
+
+        for x in sorted(range(n), key=lambda k: turns[k]):
+            if turns[x] < ABSORB_TURN and alive[x] and abs(kept_turn(x)) < ABSORB_TURN:
+                absorb(x)
+
+        def meet(a: int) -> float:  # where the spurs of a and the next kept vertex meet
+            b = nxt[a]
+            ta, tb = kept_turn(a), kept_turn(b)
+            denom = math.tan(ta / 2) + math.tan(tb / 2)
+            if ta <= 0 and tb <= 0 or denom <= 1e-12:
+                return math.inf
+            return math.dist(ring[a], ring[b]) / denom
+
+        heap = [(meet(k), k, nxt[k]) for k in range(n) if alive[k]]
+        heap = [h for h in heap if h[0] < depth]
+        heapq.heapify(heap)
+        while heap:
+            h, a, b = heapq.heappop(heap)
+            if not (alive[a] and alive[b] and nxt[a] == b) or h != meet(a):
+                continue
+            for x in sorted((a, b), key=lambda k: kept_turn(k)):
+                if absorb(x):
+                    for k in (prev[prev[x]], prev[x], nxt[x]):
+                        if alive[k] and (m := meet(k)) < depth:
+                            heapq.heappush(heap, (m, k, nxt[k]))
+                    break
+    return out
+
+
+def _absorbable(ring: list[Point], prev: list[int], nxt: list[int], x: int,
+                fixed: dict[Point, Point], goal: Point | None) -> bool:
+    """Whether ``ring[x]`` may lose its spur (see ``_absorbed``): ``prev`` and ``nxt`` link the
+    vertices that keep theirs."""
+    v = ring[x]
+    if v in fixed or v == goal or ring[prev[x]] in fixed or ring[nxt[x]] in fixed:
+        return False
+    n = len(ring)
+    a, b = prev[x], nxt[x]
+    for u, before_u, after_u in ((a, prev[a], b), (b, a, nxt[b])):  # the spurs that turn
+        m_u, _ = _bisector(ring[before_u], ring[u], ring[after_u])
+        tip = (ring[u][0] + m_u[0], ring[u][1] + m_u[1])
+        if (_turn(ring[(u - 1) % n], ring[u], tip) < QUAD_TURN
+                or _turn(tip, ring[u], ring[(u + 1) % n]) < QUAD_TURN):
+            return False
+    return True
+
+
+def _signed_turn(u: Point, v: Point, w: Point) -> float:
+    """The turn at v in radians (positive: left), in (-pi, pi]."""
+    a = math.atan2(v[1] - u[1], v[0] - u[0])
+    b = math.atan2(w[1] - v[1], w[0] - v[0])
+    return math.remainder(b - a, 2 * math.pi)
 
 
 def _left_normal(u: Point, v: Point) -> Point:
@@ -645,6 +788,7 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     lines = shapely.linestrings([[a, b] for a, b in segs])
     bad: set[tuple[int, int]] = set()
     shallow: set[tuple[int, int]] = set()
+    lopsided: set[tuple[int, int]] = set()
     for i, (ring, off) in enumerate(zip(rings, offsets)):
         n = len(ring)
         for k in range(n):
@@ -655,7 +799,16 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             if turn <= 1e-6:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
             elif turn <= QUAD_TURN:
-                shallow.update({(i, k), (i, (k + 1) % n)})
+                # a spur much deeper than its neighbour (a corner's, beside a short wall)
+                # makes the quad nearly a triangle however both shrink: the deeper one alone
+                d0, d1 = _depth(off[k], quad[0], quad[1]), _depth(off[(k + 1) % n], quad[0],
+                                                                  quad[1])
+                if d0 > LOPSIDED * d1:
+                    lopsided.add((i, k))
+                elif d1 > LOPSIDED * d0:
+                    lopsided.add((i, (k + 1) % n))
+                else:
+                    shallow.update({(i, k), (i, (k + 1) % n)})
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
     hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
     tree = shapely.STRtree(lines)
@@ -670,7 +823,17 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     for j in hit:
         if len(owner[j]) == 2 and not spurs & set(owner[j]):
             bad.update(owner[j])
-    return bad, shallow - bad
+    return bad, shallow - bad, lopsided - bad
+
+
+#: A quad that turns too little is shrunk at its deeper spur alone when that spur is this many
+#: times deeper than the other.
+LOPSIDED = 1.25
+
+
+def _depth(p: Point, a: Point, b: Point) -> float:
+    """Distance of p from the line a-b."""
+    return abs(_turn(a, b, p)) * math.dist(b, p)
 
 
 def _unit(x: float, y: float) -> Point:
