@@ -429,11 +429,11 @@ def test_shipped_cells_clear_of_the_walls_are_in_their_safe_sets(name: str) -> N
     assert _deepest_gap(m) <= c * (1 - math.cos(math.pi / 4)) + 0.005
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 not done: a door throat's taper runs from a "
-                   "jamb's corner to its end narrowed by the clearance 1.5 clearances on; "
-                   "the jamb face's band reaches 0.36-0.40 clearances into it past the jamb "
-                   "(imported DXF 0.10 m of 0.25 at (8.37, 3.15), ragged floors 0.109 m of 0.3)")
 def test_imported_cells_clear_of_the_walls_are_in_their_safe_sets() -> None:
+    """A ragged floor's doors: a throat's taper ran from a jamb's corner 1.5 clearances along
+    the jamb, narrowed by one, and the jamb face's band reached 0.43 clearances into it (0.13 m
+    of 0.3); at 45 degrees (one clearance along, one across) it leaves the square corner's
+    remainder on both sides of the taper. Measured: 0.082 m."""
     import importlib.util
     spec = importlib.util.spec_from_file_location(
         "gen_ragged", Path(__file__).resolve().parent.parent / "tools" / "gen_ragged.py")

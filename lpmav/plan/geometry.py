@@ -171,11 +171,17 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
             raise
         throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
     cells = [pool.cycle(t) for t in throats]
+    # no exit across a taper, nor across the face from its tip to the spur end below it
     sides = {frozenset((t[k], t[(k + 1) % 8])) for t in throats for k in (0, 2, 4, 6)}
+    sides |= {frozenset((t[k], fixed[t[k]])) for t in throats for k in (0, 3, 4, 7)}
+    ends = {frozenset((t[a], t[b], fixed[t[a]], fixed[t[b]])) for t in throats
+            for a, b in ((7, 0), (3, 4))}
     for quads, triangles in meshes:
         cells += [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
-    frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats)))
+    frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats))) | frozenset(
+        i for i, c in enumerate(cells) if len(c) == 4
+        and frozenset(pool.points[k] for k in c) in ends)
     cells = _merge(cells, pool, limit, keep, frozen)
     return [tuple(pool.points[k] for k in cell)
             for cell in _ordered(_drop_redundant(cells, pool, keep), pool)], sides
@@ -192,7 +198,7 @@ THROAT_END = 0.05
 JAMB_TURN = math.sin(math.radians(45.0))
 #: A throat runs on this many clearances beyond each jamb end, narrowed by one clearance: a
 #: 45 degree taper from the jamb's corner.
-TAPER = 1.5
+TAPER = 1.0
 
 
 class _NoThroats(Exception):
@@ -270,28 +276,28 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
             if across < 2 * clearance + THROAT_END:
                 continue  # narrower than its barriers allow: a narrow place, not a throat
             ext = _continued(quad, TAPER * clearance, clearance)
-            ext_poly = ShPolygon(ext)
+            deep = _continued(quad, LAYER_FLOOR * clearance, clearance)  # and the tips
+            ext_poly = ShPolygon(deep)
             if not ext_poly.is_valid or not free.covers(ext_poly.buffer(-100 * tol)) or (
                     free.boundary.intersection(ext_poly).length
                     > math.dist(p, q) + math.dist(r, t) + 1e3 * tol):
                 continue  # the continuation runs into a wall
             if goal is not None and ext_poly.distance(shapely.Point(goal)) <= clearance:
                 continue
-            candidates.append((across, quad, ext, ext_poly))
+            candidates.append((across, quad, ext, deep, ext_poly))
     throats: list[list[Point]] = []
     taken: list[ShPolygon] = []
     fixed: dict[Point, Point] = {}
-    for _, quad, ext, poly in sorted(candidates, key=lambda c: c[0]):
+    for _, quad, ext, deep, poly in sorted(candidates, key=lambda c: c[0]):
         if set(fixed) & set(ext) or any(poly.buffer(clearance).intersects(t) for t in taken):
             continue
         throats.append(ext)
         taken.append(poly)
-        p, q, r, t = quad
-        p2, p, q, q2, r2, r, t, t2 = ext
-        fixed.update({p: p2, q: q2, r: r2, t: t2, p2: p2, q2: q2, r2: r2, t2: t2})
+        for k in (0, 3, 4, 7):  # a jamb corner and its tip share the tip's deep point
+            fixed[ext[k]] = fixed[ext[k + (1 if k in (0, 4) else -1)]] = deep[k]
     if not throats:
         return [], [free], {}
-    rest = free.difference(shapely.union_all(taken))
+    rest = free.difference(shapely.union_all([ShPolygon(t) for t in throats]))
     pieces = [g for g in getattr(rest, "geoms", [rest]) if g.area > 0]
     known = {p for r in rings for p in r} | set(fixed)
     for piece in pieces:  # the cut must not move or add a vertex: else no throats
@@ -366,21 +372,35 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
     offsets = _layer(free, spurred, limit, goal, clearance, fixed, deep=deep)
     # inner (offset) edge -> its cell: the wall run between two spurs, then the inner edge
     quads: dict[tuple[Point, Point], list[Point]] = {}
-    links: dict[Point, Point] = {}  # inner edges without a quad: a throat's ends
+    links: dict[Point, Point] = {}  # inner edges without a quad
+    tapers: list[tuple[list[Point], Point, bool]] = []
     for ring, spur_ring, offset in zip(rings, spurred, offsets):
         n = len(spur_ring)
         at = {v: k for k, v in enumerate(ring)}
         for k in range(n):
             a, b = offset[k], offset[(k + 1) % n]
             v, w = spur_ring[k], spur_ring[(k + 1) % n]
+            run = [ring[(at[v] + j) % len(ring)]
+                   for j in range((at[w] - at[v]) % len(ring) + 1)]
+            if a == b and a not in (v, w):  # a taper: a jamb corner and its tip share a spur
+                tapers.append((run, a, spur_ring[k - 1] not in fixed))
+                continue
             if a == v or b == w or a == b:  # an edge of a throat's end or continuation
                 if a != b:
                     links[a] = b
                 continue
-            run = [ring[(at[v] + j) % len(ring)]
-                   for j in range((at[w] - at[v]) % len(ring) + 1)]
             for q in _halved_to(limit, [*run, b, a]):
                 quads[(q[-1], q[-2])] = q
+    # a taper's triangle joins the wall cell at its jamb corner: that cell's side then runs
+    # along the taper to its tip and on to the shared spur end, deeper than the clearance
+    for run, a, corner_first in tapers:
+        key = next((key for key, q in quads.items()
+                    if ((q[-3] == run[0] and q[-2] == a) if corner_first
+                        else (q[0] == run[-1] and q[-1] == a))), None)
+        if key is None:
+            raise _NoThroats()
+        q = quads[key]
+        quads[key] = [*q[:-2], *run[1:], *q[-2:]] if corner_first else [*run[:-1], *q]
     offsets = _inner_rings(rings, quads, links)
     corners = _corner_cells(quads, fixed)  # after: it moves the quads' wall ends off the corners
     inner = ShPolygon(offsets[0], offsets[1:])
@@ -408,9 +428,17 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
         for a, b in missing:
             # halve the quad: a midpoint on its inner edge alone would be a straight vertex
             # beside a face that may be an exit (S_l = 0 there)
-            for q in _halves(quads.pop((a, b))):
+            cell, m = quads.pop((a, b)), _mid(a, b)
+            run = cell[:-2]
+            if len(run) == 1:  # a piece of a throat end's cell: fan from its end
+                pieces = [[run[0], m, a], [run[0], b, m]]
+            elif len(run) == 2 and run[0] in fixed and run[1] in fixed:
+                pieces = [[run[0], run[1], m, a], [run[1], b, m]]  # a throat's end stays whole
+            else:
+                pieces = _halves(cell)
+            for q in pieces:
                 quads[(q[-1], q[-2])] = q
-            pts.add(_mid(a, b))
+            pts.add(m)
     else:
         raise MissionError("", "map", _TRIANGULATION_FAILED)
     return list(quads.values()) + corners, [list(t) for t in triangles]
@@ -731,11 +759,13 @@ def _absorbable(ring: list[Point], prev: list[int], nxt: list[int], x: int,
     """Whether ``ring[x]`` may lose its spur (see ``_absorbed``): ``prev`` and ``nxt`` link the
     vertices that keep theirs."""
     v = ring[x]
-    if v in fixed or v == goal or ring[prev[x]] in fixed or ring[nxt[x]] in fixed:
+    if v in fixed or v == goal or any(fixed.get(ring[k]) == ring[k] for k in (prev[x], nxt[x])):
         return False
     n = len(ring)
     a, b = prev[x], nxt[x]
     for u, before_u, after_u in ((a, prev[a], b), (b, a, nxt[b])):  # the spurs that turn
+        if ring[u] in fixed:
+            continue  # a throat's spur: its cells are made for it
         m_u, _ = _bisector(ring[before_u], ring[u], ring[after_u])
         tip = (ring[u][0] + m_u[0], ring[u][1] + m_u[1])
         if (_turn(ring[(u - 1) % n], ring[u], tip) < QUAD_TURN
