@@ -165,7 +165,9 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     clearance = mission.vehicle.clearance
     throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
     try:
-        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed) for piece in pieces]
+        jambs = frozenset(t[k] for t in throats for k in (1, 2, 5, 6))
+        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed, jambs)
+                  for piece in pieces]
     except (_NoThroats, MissionError):
         if not throats:
             raise
@@ -211,16 +213,20 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
     """Door throats, the free space without them, and the spurs the layer must use.
 
     A throat is the region between two short wall edges that face each other across a narrow
-    opening (the jambs of a door in a thick wall), continued along the jambs' lines by
-    ``LAYER_FLOOR * clearance`` on both sides: one convex cell with the two jambs as its walls and
-    its two ends as faces. A layer of quads along each jamb would cut a door into slivers (a
+    opening (the jambs of a door in a thick wall), continued along the jambs' lines on both
+    sides: one convex cell with the two jambs as its walls and its two ends as faces. A layer of quads along each jamb would cut a door into slivers (a
     0.15 m jamb between two reflex corners leaves room for quads a few cm deep), and a cell whose
     exit is the doorway itself touches both jamb corners at a vertex alone, whose corner barriers
     (lp.md) then need a doorway of 2 sqrt(2) clearances; continued, the throat has a wall face at
     each corner, and the wall quads beside the door take the continuation as their side.
-    ``fixed`` maps each jamb corner to the end of its continuation (its spur) and each end to
-    itself (no layer on a throat's end). The rest of the free space is layered and triangulated
-    piece by piece. Throats are taken narrowest first, apart from each other and from the goal.
+    The continuation is a 45 degree taper from each jamb corner to its tip, ``TAPER``
+    clearances along the jamb and one across (the jamb's band then reaches no further into the
+    throat than a square corner's remainder, lp.md's ``clearance (1 - cos 45 deg)``; a longer
+    taper let it reach 0.43 clearances). ``fixed`` maps each jamb corner and its tip to one
+    spur end, ``LAYER_FLOOR`` clearances along the jamb line: the wall cell beside the jamb runs
+    along the taper and on to it, so that its side holds no point on its barrier line but the
+    tip, and a cell of the throat's end lies between the end and the layer (``layered_mesh``).
+    The rest of the free space is layered and triangulated piece by piece. Throats are taken narrowest first, apart from each other and from the goal.
     Only with a clearance (without, a door is no narrower than its width).
     """
     if clearance <= 0:
@@ -333,21 +339,22 @@ _TRIANGULATION_FAILED = ("could not triangulate the free space (walls too close 
 
 def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
                  clearance: float = 0.0, fixed: dict[Point, Point] | None = None,
+                 jambs: frozenset[Point] = frozenset(),
                  ) -> tuple[list[list[Point]], list[list[Point]]]:
     """``_layered_mesh``; where its segment recovery gives up, again with the layer as thin as
     its clashes need (no LAYER_FLOOR: layers that nearly meet across a narrow place leave
     Delaunay no room for their inner edges)."""
     try:
-        return _layered_mesh(free, limit, goal, tol, clearance, fixed, deep=True)
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, jambs, deep=True)
     except MissionError:
         if fixed:
             raise  # decompose again without throats first
-        return _layered_mesh(free, limit, goal, tol, clearance, fixed, deep=False)
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, jambs, deep=False)
 
 
 def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
-                  clearance: float, fixed: dict[Point, Point] | None, *,
-                  deep: bool) -> tuple[list[list[Point]], list[list[Point]]]:
+                  clearance: float, fixed: dict[Point, Point] | None,
+                  jambs: frozenset[Point] = frozenset(), *, deep: bool) -> tuple[list[list[Point]], list[list[Point]]]:
     """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
     Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
@@ -359,8 +366,9 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
     ``limit / 2``; an offset edge missing from the triangulation is halved, with its quad
     (segment recovery, as in Ruppert's). The quads are not triangulated: their vertices would
     make cocircular sets whose Delaunay diagonal is a coin toss. ``fixed`` (see
-    ``door_throats``): spur ends that must be kept; edges between fixed ends get no quad, and
-    raise _NoThroats if the triangulation misses them.
+    ``door_throats``): spur ends that must be kept. A throat's jamb corner (in ``jambs``) and
+    its taper's tip share a spur end; the taper's triangle joins the wall cell at the corner,
+    and the edge between two tips (a throat's end) gets a cell of its own, without walls.
     """
     fixed = fixed or {}
     from scipy.spatial import Delaunay
@@ -383,7 +391,7 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
             run = [ring[(at[v] + j) % len(ring)]
                    for j in range((at[w] - at[v]) % len(ring) + 1)]
             if a == b and a not in (v, w):  # a taper: a jamb corner and its tip share a spur
-                tapers.append((run, a, spur_ring[k - 1] not in fixed))
+                tapers.append((run, a, v in jambs))
                 continue
             if a == v or b == w or a == b:  # an edge of a throat's end or continuation
                 if a != b:
