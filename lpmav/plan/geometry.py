@@ -1,9 +1,10 @@
 """Convex cells of the free space: auto decomposition, goal split, landmarks, neighbours, corners.
 
 Cells are tuples of ``(east, north)`` vertices. The auto decomposition (``auto_cells``): a
-boundary layer of convex quadrilaterals along every wall (``layered_mesh``: a spur from each wall
-vertex along its bisector, consecutive spur ends joined, so every cell at a wall has a wall face
-there), the inside triangulated (scipy's Delaunay, with the goal and, under ``max_cell_size``, a
+boundary layer of convex cells along every wall (``layered_mesh``: a spur from each wall vertex
+along its bisector, but for the convex vertices ``_absorbed`` leaves inside a layer cell's wall
+run, consecutive spur ends joined, so every cell at a wall has a wall face there), door throats
+(``door_throats``), the inside triangulated (scipy's Delaunay, with the goal and, under ``max_cell_size``, a
 lattice as Steiner points), then merged greedily into convex cells (Hertel-Mehlhorn, longest
 shared edge first) within ``max_cell_size`` (cell diameter), every shared vertex a strict corner.
 """
