@@ -433,7 +433,14 @@ def test_imported_cells_clear_of_the_walls_are_in_their_safe_sets() -> None:
     """A ragged floor's doors: a throat's taper ran from a jamb's corner 1.5 clearances along
     the jamb, narrowed by one, and the jamb face's band reached 0.43 clearances into it (0.13 m
     of 0.3); at 45 degrees (one clearance along, one across) it leaves the square corner's
-    remainder on both sides of the taper. Measured: 0.082 m."""
+    remainder on both sides of the taper. Measured: 0.082 m; the imported DXF floor 0.072 m of
+    0.25 (was 0.10 m at (8.37, 3.15))."""
+    from lpmav import mapimport
+    dxf = _MISSIONS / "maps" / "floor_plan.dxf"
+    options = mapimport.ImportOptions(goal=(21.0, 12.0))
+    imported = mapimport.import_map(mapimport.read(dxf, options), options)
+    m = mission_mod.parse(imported.data, source="floor.yaml")
+    assert _deepest_gap(m) <= m.vehicle.clearance * (1 - math.cos(math.pi / 4)) + 0.005
     import importlib.util
     spec = importlib.util.spec_from_file_location(
         "gen_ragged", Path(__file__).resolve().parent.parent / "tools" / "gen_ragged.py")
