@@ -685,6 +685,9 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
 ABSORB_DEPTH = 2.0
 #: A convex wall vertex turning less than this (radians) loses its spur where it can.
 ABSORB_TURN = math.radians(30.0)
+#: Most wall edges a layer cell's run may span (each is a barrier row of its LP: a finely
+#: traced curved wall would otherwise make one cell of hundreds).
+MAX_RUN = 6
 
 
 def _absorbed(rings: list[list[Point]], depth: float, fixed: dict[Point, Point] | None,
@@ -705,8 +708,9 @@ def _absorbed(rings: list[list[Point]], depth: float, fixed: dict[Point, Point] 
     meet nearer than ``depth``, the vertex that turns less is absorbed (the other if it may not
     be), the nearest meeting first. The layer is then made along the chord between the kept
     vertices, and the cell on that chord keeps the absorbed vertices on its wall (convex: they
-    turn left). Throat vertices, their neighbours and the goal keep their spurs, and so does a
-    vertex whose absorption would leave a cell turning less than QUAD_TURN at a spur's foot."""
+    turn left). Throat vertices, the ends of a throat, the goal keep their spurs, and so does a
+    vertex whose absorption would leave a cell turning less than QUAD_TURN at a spur's foot or
+    a run of more than MAX_RUN edges."""
     fixed = fixed or {}
     out: set[Point] = set()
     if depth <= 0:
@@ -722,8 +726,8 @@ def _absorbed(rings: list[list[Point]], depth: float, fixed: dict[Point, Point] 
         count = [n]
 
         def absorb(x: int) -> bool:
-            if count[0] <= 3 or not (1e-6 < turns[x]) or not _absorbable(ring, prev, nxt, x,
-                                                                       fixed, goal):
+            if (count[0] <= 3 or not (1e-6 < turns[x]) or (nxt[x] - prev[x]) % n > MAX_RUN
+                    or not _absorbable(ring, prev, nxt, x, fixed, goal)):
                 return False
             a, b = prev[x], nxt[x]
             nxt[a], prev[b] = b, a
