@@ -4,9 +4,10 @@ Cells are tuples of ``(east, north)`` vertices. The auto decomposition (``auto_c
 boundary layer of convex cells along every wall (``layered_mesh``: a spur from each wall vertex
 along its bisector, but for the convex vertices ``_absorbed`` leaves inside a layer cell's wall
 run, consecutive spur ends joined, so every cell at a wall has a wall face there), door throats
-(``door_throats``), the inside triangulated (scipy's Delaunay, with the goal and, under ``max_cell_size``, a
-lattice as Steiner points), then merged greedily into convex cells (Hertel-Mehlhorn, longest
-shared edge first) within ``max_cell_size`` (cell diameter), every shared vertex a strict corner.
+(``door_throats``), the inside triangulated (scipy's Delaunay, with the goal and, under
+``max_cell_size``, a lattice as Steiner points), then merged greedily into convex cells
+(Hertel-Mehlhorn, longest shared edge first) within ``max_cell_size`` (cell diameter), every
+shared vertex a strict corner.
 """
 from __future__ import annotations
 
@@ -215,8 +216,9 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
 
     A throat is the region between two short wall edges that face each other across a narrow
     opening (the jambs of a door in a thick wall), continued along the jambs' lines on both
-    sides: one convex cell with the two jambs as its walls and its two ends as faces. A layer of quads along each jamb would cut a door into slivers (a
-    0.15 m jamb between two reflex corners leaves room for quads a few cm deep), and a cell whose
+    sides: one convex cell with the two jambs as its walls and its two ends as faces. A layer
+    of quads along each jamb would cut a door into slivers (a 0.15 m jamb between two reflex
+    corners leaves room for quads a few cm deep), and a cell whose
     exit is the doorway itself touches both jamb corners at a vertex alone, whose corner barriers
     (lp.md) then need a doorway of 2 sqrt(2) clearances; continued, the throat has a wall face at
     each corner, and the wall quads beside the door take the continuation as their side.
@@ -227,8 +229,9 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
     spur end, ``LAYER_FLOOR`` clearances along the jamb line: the wall cell beside the jamb runs
     along the taper and on to it, so that its side holds no point on its barrier line but the
     tip, and a cell of the throat's end lies between the end and the layer (``layered_mesh``).
-    The rest of the free space is layered and triangulated piece by piece. Throats are taken narrowest first, apart from each other and from the goal.
-    Only with a clearance (without, a door is no narrower than its width).
+    The rest of the free space is layered and triangulated piece by piece. Throats are taken
+    narrowest first, apart from each other and from the goal. Only with a clearance (without,
+    a door is no narrower than its width).
     """
     if clearance <= 0:
         return [], [free], {}
@@ -355,7 +358,8 @@ def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: 
 
 def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
                   clearance: float, fixed: dict[Point, Point] | None,
-                  jambs: frozenset[Point] = frozenset(), *, deep: bool) -> tuple[list[list[Point]], list[list[Point]]]:
+                  jambs: frozenset[Point] = frozenset(), *,
+                  deep: bool) -> tuple[list[list[Point]], list[list[Point]]]:
     """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
     Walls are cut into pieces of at most ``limit / 2``. Every wall vertex gets a spur along its
@@ -713,57 +717,63 @@ def _absorbed(rings: list[list[Point]], depth: float, fixed: dict[Point, Point] 
     a run of more than MAX_RUN edges."""
     fixed = fixed or {}
     out: set[Point] = set()
-    if depth <= 0:
-        return out
-    for ring in rings:
-        n = len(ring)
-        if n < 4:
+    if depth > 0:
+        for ring in rings:
+            if len(ring) >= 4:
+                out |= _absorbed_ring(ring, depth, fixed, goal)
+    return out
+
+
+def _absorbed_ring(ring: list[Point], depth: float, fixed: dict[Point, Point],
+                   goal: Point | None) -> set[Point]:
+    """``_absorbed`` on one wall ring."""
+    out: set[Point] = set()
+    n = len(ring)
+    turns = [_signed_turn(ring[k - 1], ring[k], ring[(k + 1) % n]) for k in range(n)]
+    prev = [(k - 1) % n for k in range(n)]
+    nxt = [(k + 1) % n for k in range(n)]
+    alive = [True] * n
+    count = [n]
+
+    def absorb(x: int) -> bool:
+        if (count[0] <= 3 or not (1e-6 < turns[x]) or (nxt[x] - prev[x]) % n > MAX_RUN
+                or not _absorbable(ring, prev, nxt, x, fixed, goal)):
+            return False
+        a, b = prev[x], nxt[x]
+        nxt[a], prev[b] = b, a
+        alive[x] = False
+        count[0] -= 1
+        out.add(ring[x])
+        return True
+
+    def kept_turn(k: int) -> float:
+        return _signed_turn(ring[prev[k]], ring[k], ring[nxt[k]])
+
+    for x in sorted(range(n), key=lambda k: turns[k]):
+        if turns[x] < ABSORB_TURN and alive[x] and abs(kept_turn(x)) < ABSORB_TURN:
+            absorb(x)
+
+    def meet(a: int) -> float:  # where the spurs of a and the next kept vertex meet
+        b = nxt[a]
+        ta, tb = kept_turn(a), kept_turn(b)
+        denom = math.tan(ta / 2) + math.tan(tb / 2)
+        if ta <= 0 and tb <= 0 or denom <= 1e-12:
+            return math.inf
+        return math.dist(ring[a], ring[b]) / denom
+
+    heap = [(meet(k), k, nxt[k]) for k in range(n) if alive[k]]
+    heap = [h for h in heap if h[0] < depth]
+    heapq.heapify(heap)
+    while heap:
+        h, a, b = heapq.heappop(heap)
+        if not (alive[a] and alive[b] and nxt[a] == b) or h != meet(a):
             continue
-        turns = [_signed_turn(ring[k - 1], ring[k], ring[(k + 1) % n]) for k in range(n)]
-        prev = [(k - 1) % n for k in range(n)]
-        nxt = [(k + 1) % n for k in range(n)]
-        alive = [True] * n
-        count = [n]
-
-        def absorb(x: int) -> bool:
-            if (count[0] <= 3 or not (1e-6 < turns[x]) or (nxt[x] - prev[x]) % n > MAX_RUN
-                    or not _absorbable(ring, prev, nxt, x, fixed, goal)):
-                return False
-            a, b = prev[x], nxt[x]
-            nxt[a], prev[b] = b, a
-            alive[x] = False
-            count[0] -= 1
-            out.add(ring[x])
-            return True
-
-        def kept_turn(k: int) -> float:
-            return _signed_turn(ring[prev[k]], ring[k], ring[nxt[k]])
-
-        for x in sorted(range(n), key=lambda k: turns[k]):
-            if turns[x] < ABSORB_TURN and alive[x] and abs(kept_turn(x)) < ABSORB_TURN:
-                absorb(x)
-
-        def meet(a: int) -> float:  # where the spurs of a and the next kept vertex meet
-            b = nxt[a]
-            ta, tb = kept_turn(a), kept_turn(b)
-            denom = math.tan(ta / 2) + math.tan(tb / 2)
-            if ta <= 0 and tb <= 0 or denom <= 1e-12:
-                return math.inf
-            return math.dist(ring[a], ring[b]) / denom
-
-        heap = [(meet(k), k, nxt[k]) for k in range(n) if alive[k]]
-        heap = [h for h in heap if h[0] < depth]
-        heapq.heapify(heap)
-        while heap:
-            h, a, b = heapq.heappop(heap)
-            if not (alive[a] and alive[b] and nxt[a] == b) or h != meet(a):
-                continue
-            for x in sorted((a, b), key=lambda k: kept_turn(k)):
-                if absorb(x):
-                    for k in (prev[prev[x]], prev[x], nxt[x]):
-                        if alive[k] and (m := meet(k)) < depth:
-                            heapq.heappush(heap, (m, k, nxt[k]))
-                    break
+        for x in sorted((a, b), key=lambda k: kept_turn(k)):
+            if absorb(x):
+                for k in (prev[prev[x]], prev[x], nxt[x]):
+                    if alive[k] and (m := meet(k)) < depth:
+                        heapq.heappush(heap, (m, k, nxt[k]))
+                break
     return out
 
 
@@ -811,10 +821,12 @@ def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
 
 def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
                    free: ShPolygon, fixed: dict[Point, Point] | None = None,
-                   ) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+                   ) -> tuple[set[tuple[int, int]], set[tuple[int, int]],
+                              set[tuple[int, int]]]:
     """Wall vertices whose spur or offset edge leaves the free space or meets another's, or
     whose quad is not convex (the first set), and those whose quad is convex but turns less
-    than QUAD_TURN somewhere (the second). Edges along a throat, between two ``fixed``
+    than QUAD_TURN somewhere (the second; the third: the deeper spur of such a quad when it is
+    LOPSIDED times deeper than the other, shrunk alone). Edges along a throat, between two ``fixed``
     vertices, are the throat's own."""
     fixed = fixed or {}
     segs: list[tuple[Point, Point]] = []
