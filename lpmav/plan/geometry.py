@@ -180,6 +180,11 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     sides |= {frozenset((t[k], fixed[t[k]])) for t in throats for k in (0, 3, 4, 7)}
     ends = {frozenset((t[a], t[b], fixed[t[a]], fixed[t[b]])) for t in throats
             for a, b in ((7, 0), (3, 4))}
+    # where segment recovery split an end's cell (``_layered_mesh``), no exit from the piece on
+    # the throat's end into the piece beside it: that exit lies at a tip, and a vehicle riding
+    # the end's line into it would skim the wall cell beside (measured: 2 mm into its band)
+    sides |= {frozenset((t[k], _mid(fixed[t[a]], fixed[t[b]]))) for t in throats
+              for a, b in ((7, 0), (3, 4)) for k in (a, b)}
     for quads, triangles in meshes:
         cells += [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
