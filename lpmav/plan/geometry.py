@@ -1,14 +1,17 @@
 """Convex cells of the free space: auto decomposition, goal split, landmarks, neighbours, corners.
 
 Cells are tuples of ``(east, north)`` vertices. The auto decomposition (``auto_cells``): a
-boundary layer of convex quadrilaterals along every wall (``layered_mesh``: a spur from each wall
-vertex along its bisector, consecutive spur ends joined, so every cell at a wall has a wall face
-there), the inside triangulated (scipy's Delaunay, with the goal and, under ``max_cell_size``, a
-lattice as Steiner points), then merged greedily into convex cells (Hertel-Mehlhorn, longest
-shared edge first) within ``max_cell_size`` (cell diameter), every shared vertex a strict corner.
+boundary layer of convex cells along every wall (``layered_mesh``: a spur from each wall vertex
+along its bisector, but for the convex vertices ``_absorbed`` leaves inside a layer cell's wall
+run, consecutive spur ends joined, so every cell at a wall has a wall face there), door throats
+(``door_throats``), the inside triangulated (scipy's Delaunay, with the goal and, under
+``max_cell_size``, a lattice as Steiner points), then merged greedily into convex cells
+(Hertel-Mehlhorn, longest shared edge first) within ``max_cell_size`` (cell diameter), every
+shared vertex a strict corner.
 """
 from __future__ import annotations
 
+import heapq
 import itertools
 import math
 from collections.abc import Sequence
@@ -164,17 +167,30 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     clearance = mission.vehicle.clearance
     throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
     try:
-        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed) for piece in pieces]
+        jambs = frozenset(t[k] for t in throats for k in (1, 2, 5, 6))
+        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed, jambs)
+                  for piece in pieces]
     except (_NoThroats, MissionError):
         if not throats:
             raise
         throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
     cells = [pool.cycle(t) for t in throats]
+    # no exit across a taper, nor across the face from its tip to the spur end below it
     sides = {frozenset((t[k], t[(k + 1) % 8])) for t in throats for k in (0, 2, 4, 6)}
+    sides |= {frozenset((t[k], fixed[t[k]])) for t in throats for k in (0, 3, 4, 7)}
+    ends = {frozenset((t[a], t[b], fixed[t[a]], fixed[t[b]])) for t in throats
+            for a, b in ((7, 0), (3, 4))}
+    # where segment recovery split an end's cell (``_layered_mesh``), no exit from the piece on
+    # the throat's end into the piece beside it: that exit lies at a tip, and a vehicle riding
+    # the end's line into it would skim the wall cell beside (measured: 2 mm into its band)
+    sides |= {frozenset((t[k], _mid(fixed[t[a]], fixed[t[b]]))) for t in throats
+              for a, b in ((7, 0), (3, 4)) for k in (a, b)}
     for quads, triangles in meshes:
         cells += [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
-    frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats)))
+    frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats))) | frozenset(
+        i for i, c in enumerate(cells) if len(c) == 4
+        and frozenset(pool.points[k] for k in c) in ends)
     cells = _merge(cells, pool, limit, keep, frozen)
     return [tuple(pool.points[k] for k in cell)
             for cell in _ordered(_drop_redundant(cells, pool, keep), pool)], sides
@@ -189,6 +205,9 @@ THROAT_MAX = 2.5
 THROAT_END = 0.05
 #: |sin| of the turn at each end of a jamb: the wall turns back by at least 45 degrees there.
 JAMB_TURN = math.sin(math.radians(45.0))
+#: A throat runs on this many clearances beyond each jamb end, narrowed by one clearance: a
+#: 45 degree taper from the jamb's corner.
+TAPER = 1.0
 
 
 class _NoThroats(Exception):
@@ -201,17 +220,23 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
     """Door throats, the free space without them, and the spurs the layer must use.
 
     A throat is the region between two short wall edges that face each other across a narrow
-    opening (the jambs of a door in a thick wall), continued along the jambs' lines by
-    ``LAYER_FLOOR * clearance`` on both sides: one convex cell with the two jambs as its walls and
-    its two ends as faces. A layer of quads along each jamb would cut a door into slivers (a
-    0.15 m jamb between two reflex corners leaves room for quads a few cm deep), and a cell whose
+    opening (the jambs of a door in a thick wall), continued along the jambs' lines on both
+    sides: one convex cell with the two jambs as its walls and its two ends as faces. A layer
+    of quads along each jamb would cut a door into slivers (a 0.15 m jamb between two reflex
+    corners leaves room for quads a few cm deep), and a cell whose
     exit is the doorway itself touches both jamb corners at a vertex alone, whose corner barriers
     (lp.md) then need a doorway of 2 sqrt(2) clearances; continued, the throat has a wall face at
     each corner, and the wall quads beside the door take the continuation as their side.
-    ``fixed`` maps each jamb corner to the end of its continuation (its spur) and each end to
-    itself (no layer on a throat's end). The rest of the free space is layered and triangulated
-    piece by piece. Throats are taken narrowest first, apart from each other and from the goal.
-    Only with a clearance (without, a door is no narrower than its width).
+    The continuation is a 45 degree taper from each jamb corner to its tip, ``TAPER``
+    clearances along the jamb and one across (the jamb's band then reaches no further into the
+    throat than a square corner's remainder, lp.md's ``clearance (1 - cos 45 deg)``; a longer
+    taper let it reach 0.43 clearances). ``fixed`` maps each jamb corner and its tip to one
+    spur end, ``LAYER_FLOOR`` clearances along the jamb line: the wall cell beside the jamb runs
+    along the taper and on to it, so that its side holds no point on its barrier line but the
+    tip, and a cell of the throat's end lies between the end and the layer (``layered_mesh``).
+    The rest of the free space is layered and triangulated piece by piece. Throats are taken
+    narrowest first, apart from each other and from the goal. Only with a clearance (without,
+    a door is no narrower than its width).
     """
     if clearance <= 0:
         return [], [free], {}
@@ -265,29 +290,29 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
                 continue
             if across < 2 * clearance + THROAT_END:
                 continue  # narrower than its barriers allow: a narrow place, not a throat
-            ext = _continued(quad, LAYER_FLOOR * clearance, clearance)
-            ext_poly = ShPolygon(ext)
+            ext = _continued(quad, TAPER * clearance, clearance)
+            deep = _continued(quad, LAYER_FLOOR * clearance, clearance)  # and the tips
+            ext_poly = ShPolygon(deep)
             if not ext_poly.is_valid or not free.covers(ext_poly.buffer(-100 * tol)) or (
                     free.boundary.intersection(ext_poly).length
                     > math.dist(p, q) + math.dist(r, t) + 1e3 * tol):
                 continue  # the continuation runs into a wall
             if goal is not None and ext_poly.distance(shapely.Point(goal)) <= clearance:
                 continue
-            candidates.append((across, quad, ext, ext_poly))
+            candidates.append((across, quad, ext, deep, ext_poly))
     throats: list[list[Point]] = []
     taken: list[ShPolygon] = []
     fixed: dict[Point, Point] = {}
-    for _, quad, ext, poly in sorted(candidates, key=lambda c: c[0]):
+    for _, quad, ext, deep, poly in sorted(candidates, key=lambda c: c[0]):
         if set(fixed) & set(ext) or any(poly.buffer(clearance).intersects(t) for t in taken):
             continue
         throats.append(ext)
         taken.append(poly)
-        p, q, r, t = quad
-        p2, p, q, q2, r2, r, t, t2 = ext
-        fixed.update({p: p2, q: q2, r: r2, t: t2, p2: p2, q2: q2, r2: r2, t2: t2})
+        for k in (0, 3, 4, 7):  # a jamb corner and its tip share the tip's deep point
+            fixed[ext[k]] = fixed[ext[k + (1 if k in (0, 4) else -1)]] = deep[k]
     if not throats:
         return [], [free], {}
-    rest = free.difference(shapely.union_all(taken))
+    rest = free.difference(shapely.union_all([ShPolygon(t) for t in throats]))
     pieces = [g for g in getattr(rest, "geoms", [rest]) if g.area > 0]
     known = {p for r in rings for p in r} | set(fixed)
     for piece in pieces:  # the cut must not move or add a vertex: else no throats
@@ -323,20 +348,22 @@ _TRIANGULATION_FAILED = ("could not triangulate the free space (walls too close 
 
 def layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
                  clearance: float = 0.0, fixed: dict[Point, Point] | None = None,
+                 jambs: frozenset[Point] = frozenset(),
                  ) -> tuple[list[list[Point]], list[list[Point]]]:
     """``_layered_mesh``; where its segment recovery gives up, again with the layer as thin as
     its clashes need (no LAYER_FLOOR: layers that nearly meet across a narrow place leave
     Delaunay no room for their inner edges)."""
     try:
-        return _layered_mesh(free, limit, goal, tol, clearance, fixed, deep=True)
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, jambs, deep=True)
     except MissionError:
         if fixed:
             raise  # decompose again without throats first
-        return _layered_mesh(free, limit, goal, tol, clearance, fixed, deep=False)
+        return _layered_mesh(free, limit, goal, tol, clearance, fixed, jambs, deep=False)
 
 
 def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol: float,
-                  clearance: float, fixed: dict[Point, Point] | None, *,
+                  clearance: float, fixed: dict[Point, Point] | None,
+                  jambs: frozenset[Point] = frozenset(), *,
                   deep: bool) -> tuple[list[list[Point]], list[list[Point]]]:
     """A boundary layer of convex quadrilaterals, and Delaunay triangles inside it.
 
@@ -349,28 +376,49 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
     ``limit / 2``; an offset edge missing from the triangulation is halved, with its quad
     (segment recovery, as in Ruppert's). The quads are not triangulated: their vertices would
     make cocircular sets whose Delaunay diagonal is a coin toss. ``fixed`` (see
-    ``door_throats``): spur ends that must be kept; edges between fixed ends get no quad, and
-    raise _NoThroats if the triangulation misses them.
+    ``door_throats``): spur ends that must be kept. A throat's jamb corner (in ``jambs``) and
+    its taper's tip share a spur end; the taper's triangle joins the wall cell at the corner,
+    and the edge between two tips (a throat's end) gets a cell of its own, without walls.
     """
     fixed = fixed or {}
     from scipy.spatial import Delaunay
 
     step = limit / 2 if limit is not None else math.inf
     rings = _wall_rings(free, step, goal, tol)
-    offsets = _layer(free, rings, limit, goal, clearance, fixed, deep=deep)
-    quads: dict[tuple[Point, Point], list[Point]] = {}  # inner (offset) edge -> its quad
-    links: dict[Point, Point] = {}  # inner edges without a quad: a throat's ends
-    for ring, offset in zip(rings, offsets):
-        n = len(ring)
+    absorbed = _absorbed(rings, ABSORB_DEPTH * clearance, fixed, goal) if deep else set()
+    spurred = [[v for v in ring if v not in absorbed] for ring in rings]
+    offsets = _layer(free, spurred, limit, goal, clearance, fixed, deep=deep)
+    # inner (offset) edge -> its cell: the wall run between two spurs, then the inner edge
+    quads: dict[tuple[Point, Point], list[Point]] = {}
+    links: dict[Point, Point] = {}  # inner edges without a quad
+    tapers: list[tuple[list[Point], Point, bool]] = []
+    for ring, spur_ring, offset in zip(rings, spurred, offsets):
+        n = len(spur_ring)
+        at = {v: k for k, v in enumerate(ring)}
         for k in range(n):
             a, b = offset[k], offset[(k + 1) % n]
-            v, w = ring[k], ring[(k + 1) % n]
+            v, w = spur_ring[k], spur_ring[(k + 1) % n]
+            run = [ring[(at[v] + j) % len(ring)]
+                   for j in range((at[w] - at[v]) % len(ring) + 1)]
+            if a == b and a not in (v, w):  # a taper: a jamb corner and its tip share a spur
+                tapers.append((run, a, v in jambs))
+                continue
             if a == v or b == w or a == b:  # an edge of a throat's end or continuation
                 if a != b:
                     links[a] = b
                 continue
-            for q in _halved_to(limit, [v, w, b, a]):
-                quads[(q[3], q[2])] = q
+            for q in _halved_to(limit, [*run, b, a]):
+                quads[(q[-1], q[-2])] = q
+    # a taper's triangle joins the wall cell at its jamb corner: that cell's side then runs
+    # along the taper to its tip and on to the shared spur end, deeper than the clearance
+    for run, a, corner_first in tapers:
+        key = next((key for key, q in quads.items()
+                    if ((q[-3] == run[0] and q[-2] == a) if corner_first
+                        else (q[0] == run[-1] and q[-1] == a))), None)
+        if key is None:
+            raise _NoThroats()
+        q = quads[key]
+        quads[key] = [*q[:-2], *run[1:], *q[-2:]] if corner_first else [*run[:-1], *q]
     offsets = _inner_rings(rings, quads, links)
     corners = _corner_cells(quads, fixed)  # after: it moves the quads' wall ends off the corners
     inner = ShPolygon(offsets[0], offsets[1:])
@@ -398,9 +446,17 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
         for a, b in missing:
             # halve the quad: a midpoint on its inner edge alone would be a straight vertex
             # beside a face that may be an exit (S_l = 0 there)
-            for q in _halves(quads.pop((a, b))):
-                quads[(q[3], q[2])] = q
-            pts.add(_mid(a, b))
+            cell, m = quads.pop((a, b)), _mid(a, b)
+            run = cell[:-2]
+            if len(run) == 1:  # a piece of a throat end's cell: fan from its end
+                pieces = [[run[0], m, a], [run[0], b, m]]
+            elif len(run) == 2 and run[0] in fixed and run[1] in fixed:
+                pieces = [[run[0], run[1], m, a], [run[1], b, m]]  # a throat's end stays whole
+            else:
+                pieces = _halves(cell)
+            for q in pieces:
+                quads[(q[-1], q[-2])] = q
+            pts.add(m)
     else:
         raise MissionError("", "map", _TRIANGULATION_FAILED)
     return list(quads.values()) + corners, [list(t) for t in triangles]
@@ -413,31 +469,48 @@ CORNER_TURN = 0.5
 def _corner_cells(quads: dict[tuple[Point, Point], list[Point]],
                   fixed: dict[Point, Point]) -> list[list[Point]]:
     """At a convex wall corner (the free space turns left by CORNER_TURN or more), one cell
-    holding both walls: the feet of the corner's spur end on the two walls, the corner and the
-    spur end; the two quads beside it end at the feet, square to their walls.
+    holding both walls: the feet of the corner's spur end on the two walls, the corner (and the
+    wall vertices between it and the feet, where a layer cell's wall is a run of short edges)
+    and the spur end; the two layer cells beside it end at the feet, square to their walls.
 
     Two quads meeting on the corner's bisector each keep their own wall's clearance only up to
     the bisector, and exactly there: a vehicle riding one wall's barrier into the corner crosses
     the bisector on the other quad's barrier line, and one control period's overshoot puts it in
-    that quad's band (measured on the imported office: 0.22 m of a 0.25 m clearance). The quads
+    that quad's band (measured on the imported office: 0.22 m of a 0.25 m clearance). The cells
     are changed in place (same inner edges); the corner cells are returned."""
-    ending = {q[1]: key for key, q in quads.items()}    # wall vertex -> quad whose wall ends there
+    ending = {q[-3]: key for key, q in quads.items()}  # wall vertex -> cell whose wall ends there
     starting = {q[0]: key for key, q in quads.items()}  # ... whose wall starts there
     out = []
     for v in sorted(set(ending) & set(starting)):
         k1, k2 = ending[v], starting[v]
         q1, q2 = quads[k1], quads[k2]
-        o = q1[2]
-        if v in fixed or q2[3] != o or o == v:
+        o = q1[-2]
+        if v in fixed or q2[-1] != o or o == v:
             continue
-        u, w = q1[0], q2[1]
-        if _turn(u, v, w) < CORNER_TURN:
+        run1, run2 = q1[:-2], q2[:-2]  # run1 ends at v, run2 starts there
+        if _turn(run1[-2], v, run2[1]) < CORNER_TURN:
             continue
-        f1, t1 = _foot(o, u, v)
-        f2, t2 = _foot(o, v, w)
-        if not (0.25 < t1 < 0.999 and 0.001 < t2 < 0.75):
+        cut1 = cut2 = None
+        for j in range(len(run1) - 2, -1, -1):  # the foot of o on run1, from v back
+            f, t = _foot(o, run1[j], run1[j + 1])
+            if t >= 0.999:
+                break
+            if t > (0.25 if j == 0 else 0.05):
+                cut1 = (j, f)
+                break
+        for j in range(len(run2) - 1):  # ... and on run2, from v on
+            f, t = _foot(o, run2[j], run2[j + 1])
+            if t <= 0.001:
+                break
+            if t < (0.75 if j == len(run2) - 2 else 0.95):
+                cut2 = (j, f)
+                break
+        if cut1 is None or cut2 is None:
             continue
-        new1, corner, new2 = [u, f1, o, q1[3]], [f1, v, f2, o], [f2, w, q2[2], o]
+        (j1, f1), (j2, f2) = cut1, cut2
+        new1 = [*run1[:j1 + 1], f1, o, q1[-1]]
+        corner = [f1, *run1[j1 + 1:], *run2[1:j2 + 1], f2, o]
+        new2 = [f2, *run2[j2 + 1:], q2[-2], o]
         if all(_strictly_convex(c) for c in (new1, corner, new2)):
             quads[k1], quads[k2] = new1, new2
             out.append(corner)
@@ -483,10 +556,14 @@ def _mid(p: Point, q: Point) -> Point:
 
 
 def _halves(quad: list[Point]) -> list[list[Point]]:
-    """A layer quad [v, w, b, a] (wall v-w, inner edge b-a) cut in two across the middle."""
-    v, w, b, a = quad
-    f, m = _mid(v, w), _mid(a, b)
-    return [[v, f, m, a], [f, w, b, m]]
+    """A layer cell [v, ..., w, b, a] (wall run v-...-w, inner edge b-a) cut in two across the
+    middle: from the middle of its inner edge to the middle of the run's middle edge (a chord
+    of a convex cell leaves two convex pieces; a straight wall vertex, see ``_absorbed``)."""
+    run, b, a = quad[:-2], quad[-2], quad[-1]
+    m = _mid(a, b)
+    k = (len(run) - 2) // 2  # the middle edge, cut at its middle: a straight wall vertex
+    f = _mid(run[k], run[k + 1])
+    return [[*run[:k + 1], f, m, a], [f, *run[k + 1:], b, m]]
 
 
 def _halved_to(limit: float | None, quad: list[Point]) -> list[list[Point]]:
@@ -504,7 +581,7 @@ def _inner_rings(rings: list[list[Point]], quads: dict[tuple[Point, Point], list
     after.update(links or {})
     first: dict[Point, Point] = {}  # wall vertex -> inner vertex of the first quad starting there
     for q in quads.values():
-        first.setdefault(q[0], q[3])
+        first.setdefault(q[0], q[-1])
     out = []
     for ring in rings:
         start = next(first[v] for v in ring if v in first)
@@ -586,14 +663,18 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         offsets = [[fixed[v] if v in fixed else (v[0] + l * f * m[0], v[1] + l * f * m[1])
                     for v, (m, f), l in zip(r, d, ls)]
                    for r, d, ls in zip(rings, dirs, depth)]
-        hard, soft = _layer_clashes(rings, offsets, inside, fixed)
+        hard, soft, deep_side = _layer_clashes(rings, offsets, inside, fixed)
         bad = {(i, k) for i, k in hard if rings[i][k] not in fixed}
         soft = {(i, k) for i, k in soft if rings[i][k] not in fixed
                 and depth[i][k] > soft_floor[i][k] * (1 + 1e-9)}
-        if not bad and not soft:
+        deep_side = {(i, k) for i, k in deep_side - soft if rings[i][k] not in fixed
+                     and depth[i][k] > floors[i][k] * (1 + 1e-9)}
+        if not bad and not soft and not deep_side:
             return offsets
         for ring_i, k in soft - bad:
             depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, soft_floor[ring_i][k])
+        for ring_i, k in deep_side - bad:  # down to its floor: the other spur stays
+            depth[ring_i][k] = max(depth[ring_i][k] * CLASH_SHRINK, floors[ring_i][k])
         # shrink gently, down to the floor first; a spur that keeps clashing at its floor for
         # CLASH_PATIENCE rounds (the other spur of the clash had room to give) lowers it: a quad
         # thinner than the clearance leaves its neighbours in the band
@@ -606,6 +687,126 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         for key in set(stuck) - bad:
             del stuck[key]
     return offsets
+
+
+#: Spurs from neighbouring convex wall vertices that would meet nearer the wall than this many
+#: clearances are too close: the one of the two that turns less loses its spur (``_absorbed``).
+ABSORB_DEPTH = 2.0
+#: A convex wall vertex turning less than this (radians) loses its spur where it can.
+ABSORB_TURN = math.radians(30.0)
+#: Most wall edges a layer cell's run may span (each is a barrier row of its LP: a finely
+#: traced curved wall would otherwise make one cell of hundreds).
+MAX_RUN = 6
+
+
+def _absorbed(rings: list[list[Point]], depth: float, fixed: dict[Point, Point] | None,
+              goal: Point | None) -> set[Point]:
+    """Convex wall vertices that get no spur: their layer cell spans the wall run through them.
+
+    Two reasons. A spur between two layer cells at a convex vertex (the free space turns left
+    there) is the bisector of two walls whose barrier lines cross on it: a vehicle riding one
+    cell's barrier line into the next is on the next one's line at the spur and, one control
+    step later, in its band (a ragged wall's 8 degree turn: 0.2 mm). A cell that holds both
+    walls keeps both barriers. So every convex vertex turning less than ABSORB_TURN loses its
+    spur where it can (larger turns get a corner cell, ``_corner_cells``); at a reflex vertex
+    the next wall turns away and a spur is harmless. And spurs along the bisectors of two
+    neighbouring convex vertices (a room's corner and the short ragged edge beside it) converge,
+    and meet at ``L / (tan(t1 / 2) + tan(t2 / 2))`` from a wall edge of length L between turns
+    t1 and t2: a short edge beside a corner leaves room only for a layer a few cm deep, whose
+    cells hold no point clear of both walls (infeasible with a clearance). Where two spurs would
+    meet nearer than ``depth``, the vertex that turns less is absorbed (the other if it may not
+    be), the nearest meeting first. The layer is then made along the chord between the kept
+    vertices, and the cell on that chord keeps the absorbed vertices on its wall (convex: they
+    turn left). Throat vertices, the ends of a throat, the goal keep their spurs, and so does a
+    vertex whose absorption would leave a cell turning less than QUAD_TURN at a spur's foot or
+    a run of more than MAX_RUN edges."""
+    fixed = fixed or {}
+    out: set[Point] = set()
+    if depth > 0:
+        for ring in rings:
+            if len(ring) >= 4:
+                out |= _absorbed_ring(ring, depth, fixed, goal)
+    return out
+
+
+def _absorbed_ring(ring: list[Point], depth: float, fixed: dict[Point, Point],
+                   goal: Point | None) -> set[Point]:
+    """``_absorbed`` on one wall ring."""
+    out: set[Point] = set()
+    n = len(ring)
+    turns = [_signed_turn(ring[k - 1], ring[k], ring[(k + 1) % n]) for k in range(n)]
+    prev = [(k - 1) % n for k in range(n)]
+    nxt = [(k + 1) % n for k in range(n)]
+    alive = [True] * n
+    count = [n]
+
+    def absorb(x: int) -> bool:
+        if (count[0] <= 3 or not (1e-6 < turns[x]) or (nxt[x] - prev[x]) % n > MAX_RUN
+                or not _absorbable(ring, prev, nxt, x, fixed, goal)):
+            return False
+        a, b = prev[x], nxt[x]
+        nxt[a], prev[b] = b, a
+        alive[x] = False
+        count[0] -= 1
+        out.add(ring[x])
+        return True
+
+    def kept_turn(k: int) -> float:
+        return _signed_turn(ring[prev[k]], ring[k], ring[nxt[k]])
+
+    for x in sorted(range(n), key=lambda k: turns[k]):
+        if turns[x] < ABSORB_TURN and alive[x] and abs(kept_turn(x)) < ABSORB_TURN:
+            absorb(x)
+
+    def meet(a: int) -> float:  # where the spurs of a and the next kept vertex meet
+        b = nxt[a]
+        ta, tb = kept_turn(a), kept_turn(b)
+        denom = math.tan(ta / 2) + math.tan(tb / 2)
+        if ta <= 0 and tb <= 0 or denom <= 1e-12:
+            return math.inf
+        return math.dist(ring[a], ring[b]) / denom
+
+    heap = [(meet(k), k, nxt[k]) for k in range(n) if alive[k]]
+    heap = [h for h in heap if h[0] < depth]
+    heapq.heapify(heap)
+    while heap:
+        h, a, b = heapq.heappop(heap)
+        if not (alive[a] and alive[b] and nxt[a] == b) or h != meet(a):
+            continue
+        for x in sorted((a, b), key=lambda k: kept_turn(k)):
+            if absorb(x):
+                for k in (prev[prev[x]], prev[x], nxt[x]):
+                    if alive[k] and (m := meet(k)) < depth:
+                        heapq.heappush(heap, (m, k, nxt[k]))
+                break
+    return out
+
+
+def _absorbable(ring: list[Point], prev: list[int], nxt: list[int], x: int,
+                fixed: dict[Point, Point], goal: Point | None) -> bool:
+    """Whether ``ring[x]`` may lose its spur (see ``_absorbed``): ``prev`` and ``nxt`` link the
+    vertices that keep theirs."""
+    v = ring[x]
+    if v in fixed or v == goal or any(fixed.get(ring[k]) == ring[k] for k in (prev[x], nxt[x])):
+        return False
+    n = len(ring)
+    a, b = prev[x], nxt[x]
+    for u, before_u, after_u in ((a, prev[a], b), (b, a, nxt[b])):  # the spurs that turn
+        if ring[u] in fixed:
+            continue  # a throat's spur: its cells are made for it
+        m_u, _ = _bisector(ring[before_u], ring[u], ring[after_u])
+        tip = (ring[u][0] + m_u[0], ring[u][1] + m_u[1])
+        if (_turn(ring[(u - 1) % n], ring[u], tip) < QUAD_TURN
+                or _turn(tip, ring[u], ring[(u + 1) % n]) < QUAD_TURN):
+            return False
+    return True
+
+
+def _signed_turn(u: Point, v: Point, w: Point) -> float:
+    """The turn at v in radians (positive: left), in (-pi, pi]."""
+    a = math.atan2(v[1] - u[1], v[0] - u[0])
+    b = math.atan2(w[1] - v[1], w[0] - v[0])
+    return math.remainder(b - a, 2 * math.pi)
 
 
 def _left_normal(u: Point, v: Point) -> Point:
@@ -625,10 +826,12 @@ def _bisector(u: Point, v: Point, w: Point) -> tuple[Point, float]:
 
 def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
                    free: ShPolygon, fixed: dict[Point, Point] | None = None,
-                   ) -> tuple[set[tuple[int, int]], set[tuple[int, int]]]:
+                   ) -> tuple[set[tuple[int, int]], set[tuple[int, int]],
+                              set[tuple[int, int]]]:
     """Wall vertices whose spur or offset edge leaves the free space or meets another's, or
     whose quad is not convex (the first set), and those whose quad is convex but turns less
-    than QUAD_TURN somewhere (the second). Edges along a throat, between two ``fixed``
+    than QUAD_TURN somewhere (the second; the third: the deeper spur of such a quad when it is
+    LOPSIDED times deeper than the other, shrunk alone). Edges along a throat, between two ``fixed``
     vertices, are the throat's own."""
     fixed = fixed or {}
     segs: list[tuple[Point, Point]] = []
@@ -645,6 +848,7 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     lines = shapely.linestrings([[a, b] for a, b in segs])
     bad: set[tuple[int, int]] = set()
     shallow: set[tuple[int, int]] = set()
+    lopsided: set[tuple[int, int]] = set()
     for i, (ring, off) in enumerate(zip(rings, offsets)):
         n = len(ring)
         for k in range(n):
@@ -655,7 +859,16 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             if turn <= 1e-6:
                 bad.update({(i, k), (i, (k + 1) % n)})  # not strictly convex: shallower
             elif turn <= QUAD_TURN:
-                shallow.update({(i, k), (i, (k + 1) % n)})
+                # a spur much deeper than its neighbour (a corner's, beside a short wall)
+                # makes the quad nearly a triangle however both shrink: the deeper one alone
+                d0, d1 = _depth(off[k], quad[0], quad[1]), _depth(off[(k + 1) % n], quad[0],
+                                                                  quad[1])
+                if d0 > LOPSIDED * d1:
+                    lopsided.add((i, k))
+                elif d1 > LOPSIDED * d0:
+                    lopsided.add((i, (k + 1) % n))
+                else:
+                    shallow.update({(i, k), (i, (k + 1) % n)})
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
     hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
     tree = shapely.STRtree(lines)
@@ -670,7 +883,17 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     for j in hit:
         if len(owner[j]) == 2 and not spurs & set(owner[j]):
             bad.update(owner[j])
-    return bad, shallow - bad
+    return bad, shallow - bad, lopsided - bad
+
+
+#: A quad that turns too little is shrunk at its deeper spur alone when that spur is this many
+#: times deeper than the other.
+LOPSIDED = 1.25
+
+
+def _depth(p: Point, a: Point, b: Point) -> float:
+    """Distance of p from the line a-b."""
+    return abs(_turn(a, b, p)) * math.dist(b, p)
 
 
 def _unit(x: float, y: float) -> Point:
