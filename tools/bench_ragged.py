@@ -18,7 +18,7 @@ from pathlib import Path
 
 from lpmav.errors import MissionError, PlanInfeasible
 from lpmav.mission import parse
-from lpmav.plan import plan
+from lpmav.plan.planner import plan
 
 _spec = importlib.util.spec_from_file_location("gen_ragged", Path(__file__).with_name("gen_ragged.py"))
 assert _spec is not None and _spec.loader is not None

@@ -381,8 +381,13 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
         pts.add(goal)
     if limit is not None:
         edge = inner.boundary
-        pts |= {p for p in _lattice(free, step) if inner.contains(shapely.Point(p))
-                and edge.distance(shapely.Point(p)) >= step / 4}
+        lattice = sorted(_lattice(free, step))
+        if lattice:  # vectorised (the same predicates, one call each)
+            xy = np.array(lattice)
+            shapely.prepare(inner)
+            ok = shapely.contains_xy(inner, xy[:, 0], xy[:, 1])
+            ok[ok] = shapely.distance(edge, shapely.points(xy[ok])) >= step / 4
+            pts |= {p for p, keep_p in zip(lattice, ok.tolist()) if keep_p}
     budget = 20 * len(pts) + 1000
     for _ in range(64):
         triangles = _inner_triangles(Delaunay, sorted(pts), inner, tol)
@@ -461,14 +466,17 @@ def _inner_triangles(delaunay: type, pts: list[Point], inner: ShPolygon,
     """Delaunay triangles of ``pts`` inside ``inner``, counter-clockwise."""
     coords = np.array(pts)
     tri = delaunay(coords)
-    out = []
+    kept, cx, cy = [], [], []
     for a, b, c in tri.simplices.tolist():
         t = (pts[a], pts[b], pts[c])
         area = signed_area(t)
-        cx, cy = (t[0][0] + t[1][0] + t[2][0]) / 3, (t[0][1] + t[1][1] + t[2][1]) / 3
-        if abs(area) > tol * tol and shapely.contains_xy(inner, cx, cy):
-            out.append(t if area > 0 else (t[0], t[2], t[1]))
-    return out
+        if abs(area) > tol * tol:
+            kept.append(t if area > 0 else (t[0], t[2], t[1]))
+            cx.append((t[0][0] + t[1][0] + t[2][0]) / 3)
+            cy.append((t[0][1] + t[1][1] + t[2][1]) / 3)
+    shapely.prepare(inner)  # one index for every centroid (unprepared: a pass over all walls each)
+    inside = shapely.contains_xy(inner, np.array(cx), np.array(cy)).tolist() if kept else []
+    return [t for t, ok in zip(kept, inside) if ok]
 
 
 def _jitter(p: Point) -> float:
@@ -657,7 +665,8 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
             elif turn <= QUAD_TURN:
                 shallow.update({(i, k), (i, (k + 1) % n)})
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
-    hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
+    # covers(free, lines), not covered_by(lines, free): only a prepared *first* argument is used
+    hit = np.flatnonzero(~shapely.covers(free, lines)).tolist()
     tree = shapely.STRtree(lines)
     left, right = tree.query(lines, predicate="intersects")
     for a, b in zip(left.tolist(), right.tolist()):
