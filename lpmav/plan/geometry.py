@@ -687,6 +687,11 @@ def _unit(x: float, y: float) -> Point:
     return (x / n, y / n)
 
 
+#: Walls of a free space from which ``_RayCaster.reach`` intersects a ray with the walls near it
+#: only (below, one GEOS call on all of them is as fast).
+NEAR_WALLS = 300
+
+
 class _RayCaster:
     """Distances along rays from wall vertices to the walls of one free space.
 
@@ -708,7 +713,14 @@ class _RayCaster:
         self.segments = np.concatenate([np.stack([c[:-1], c[1:]], axis=1) for c in
                                         (shapely.get_coordinates(r) for r in
                                          (free.exterior, *free.interiors))])
-        self.tree = shapely.STRtree(shapely.linestrings(self.segments))
+        self.lines = shapely.linestrings(self.segments)
+        self.tree = shapely.STRtree(self.lines)
+        # the walls that hold the boundary's extreme coordinates: GEOS's snapping tolerance (if
+        # it has to snap) follows the inputs' envelope, which these keep that of every wall
+        ends = self.segments.reshape(-1, 2)
+        self.extremes = sorted({int(k) // 2 for k in (ends[:, 0].argmin(), ends[:, 0].argmax(),
+                                                      ends[:, 1].argmin(), ends[:, 1].argmax())})
+        self.ends = [np.ascontiguousarray(self.segments[:, i, j]) for i in (0, 1) for j in (0, 1)]
 
     def reach(self, q: Point, m: Point, *, beyond: float = math.inf) -> float:
         """Distance from q along m to the next wall (the ray starts just off q), or ``far``
@@ -716,13 +728,33 @@ class _RayCaster:
         far = self.far
         if self.short_ok and beyond < far and self._clear(q, m, beyond * (1 + 1e-6)):
             return far
-        ray = shapely.LineString([q, (q[0] + far * m[0], q[1] + far * m[1])])
+        end = (q[0] + far * m[0], q[1] + far * m[1])
+        ray = shapely.LineString([q, end])
         best = far
-        for x, y in shapely.get_coordinates(ray.intersection(self.boundary)):
+        # on a large map, the ray against the walls near it only, not a pass over every wall
+        walls = (self.boundary if len(self.segments) < NEAR_WALLS
+                 else shapely.multilinestrings(self.lines[self._near(q, end, 2e-6 * far)]))
+        for x, y in shapely.get_coordinates(ray.intersection(walls)):
             d = math.hypot(x - q[0], y - q[1])
             if d > 1e-6 * far:  # not the wall the ray starts on (a cut point is a hair off it)
                 best = min(best, d)
         return best
+
+    def _near(self, q: Point, end: Point, pad: float) -> list[int]:
+        """The walls that may come within ``pad / 2`` of the segment q-end (a superset: those
+        whose ends straddle its line within ``pad`` and whose span along it overlaps it), and
+        the walls in ``extremes``. A wall farther than 1e-6 far meets no part of the ray,
+        snapped or not: intersecting the ray with these alone is intersecting it with all."""
+        length = math.hypot(end[0] - q[0], end[1] - q[1])
+        ux, uy = (end[0] - q[0]) / length, (end[1] - q[1]) / length
+        ax, ay = self.ends[0] - q[0], self.ends[1] - q[1]
+        bx, by = self.ends[2] - q[0], self.ends[3] - q[1]
+        sa, sb = ay * ux - ax * uy, by * ux - bx * uy  # across the ray
+        ta, tb = ax * ux + ay * uy, bx * ux + by * uy  # along it
+        keep = ((np.minimum(sa, sb) <= pad) & (np.maximum(sa, sb) >= -pad)
+                & (np.maximum(ta, tb) >= -pad) & (np.minimum(ta, tb) <= length + pad))
+        keep[self.extremes] = True
+        return np.flatnonzero(keep).tolist()
 
     def _clear(self, q: Point, m: Point, length: float) -> bool:
         """No wall within ``1e-6 far`` of the ray's first ``length`` but those through q, and
