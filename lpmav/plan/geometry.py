@@ -13,6 +13,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import shapely
@@ -64,18 +65,21 @@ class Decomposition:
     no_exit: frozenset[tuple[int, int]] = frozenset()
 
 
-def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = ()) -> Decomposition:
+def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = (),
+              memo: dict[Any, Any] | None = None) -> Decomposition:
     """Cells of a checked mission (explicit or auto), the goal split done, numbered and linked.
 
     ``unmerged`` (auto cells only): regions, usually cells whose LP failed, where the layer
     quads and triangles are left as they are instead of merged (see ``auto_cells``).
+    ``memo``: a dict the caller keeps between calls on the same map (one plan's passes), where
+    the layer and triangles of each cell size are kept (they do not depend on ``unmerged``).
     """
     tol = tolerances(mission.boundary).length
     sides: set[frozenset[Point]] = set()
     if mission.cells is not None:
         cells = [tuple(c) for c in mission.cells]
     else:
-        cells, sides = _auto_cells(mission, unmerged)
+        cells, sides = _auto_cells(mission, unmerged, memo)
     if isinstance(mission.objective, Goal):
         cells = split_goal(cells, mission.objective.point, tol)
     dec = build(cells)
@@ -143,7 +147,8 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
     return _auto_cells(mission, unmerged)[0]
 
 
-def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
+def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = (),
+                memo: dict[Any, Any] | None = None
                 ) -> tuple[list[Polygon], set[frozenset[Point]]]:
     """Convex cells tiling the free space of a mission with ``cells: auto``.
 
@@ -162,13 +167,19 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     pool = _VertexPool()
     step = limit / 2 if limit is not None else math.inf
     clearance = mission.vehicle.clearance
-    throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
-    try:
-        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed) for piece in pieces]
-    except (_NoThroats, MissionError):
-        if not throats:
-            raise
-        throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
+    key = (mission.boundary, mission.obstacles, limit, goal, clearance)
+    if memo is not None and key in memo:
+        throats, meshes = memo[key]
+    else:
+        throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
+        try:
+            meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed) for piece in pieces]
+        except (_NoThroats, MissionError):
+            if not throats:
+                raise
+            throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
+        if memo is not None:  # read only from here on
+            memo[key] = throats, meshes
     cells = [pool.cycle(t) for t in throats]
     sides = {frozenset((t[k], t[(k + 1) % 8])) for t in throats for k in (0, 2, 4, 6)}
     for quads, triangles in meshes:

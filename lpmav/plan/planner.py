@@ -4,7 +4,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from .. import __version__
@@ -102,6 +102,22 @@ REFINE_ROUNDS = 4
 REFINE_FACTOR = 0.7
 
 
+@dataclass(slots=True)
+class _Memo:
+    """What one ``plan`` call has computed, for its later passes (refinement, re-routing,
+    re-splitting) to take instead of computing it again: each cell size's layer and triangles
+    (``geometry.decompose``'s memo) and each cell's LP outcome, diagnosed, by its LP input and
+    parameters. The same input gives the same answer: each cell's LP is built and solved alone,
+    in a HiGHS model that keeps nothing from the cell before (``lp.solve_cells``), so a cell
+    met again, with the same shape, landmarks, walls, corners and exit, is not solved again.
+    ``solved``/``reused``: cells' LPs solved and answers taken from here."""
+
+    meshes: dict[Any, Any] = field(default_factory=dict)
+    outcomes: dict[tuple[CellSpec, LpParams], Outcome] = field(default_factory=dict)
+    solved: int = 0
+    reused: int = 0
+
+
 #: With ``jobs > 1``, maps of at least this many cells solve their LPs in several processes
 #: (below it, starting a process costs more than it saves).
 PARALLEL_MIN_CELLS = 1500
@@ -119,7 +135,7 @@ def plan(mission: Mission, *, progress: Progress | None = None, jobs: int = 1,
     same). ``stage(name)`` is told when decomposition, routing and the LPs start.
     """
     with Pool(jobs) as pool:
-        return _resplit(mission, progress, pool, stage)
+        return _resplit(mission, progress, pool, stage, _Memo())
 
 
 # --- re-splitting auto cells that fail (issue 14) -------------------------------------------
@@ -129,7 +145,7 @@ RESPLIT_ROUNDS = 3
 
 
 def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
-             stage: Stage | None) -> PlanResult:
+             stage: Stage | None, memo: _Memo) -> PlanResult:
     """``_refined``, and where auto cells still fail, again with those cells' pieces unmerged
     (smaller cells, more exits to choose from), keeping the regions of earlier rounds."""
     unmerged: list[Polygon] = []
@@ -138,7 +154,7 @@ def _resplit(mission: Mission, progress: Progress | None, pool: Pool,
     for round_ in range(RESPLIT_ROUNDS + 1):
         failed: list[Polygon] = []
         try:
-            result = _refined(mission, progress, pool, stage, unmerged, failed, started)
+            result = _refined(mission, progress, pool, stage, unmerged, failed, started, memo)
         except PlanInfeasible as e:
             if round_ == RESPLIT_ROUNDS or mission.cells is not None or not failed:
                 e.notes = tuple(notes) + e.notes
@@ -164,7 +180,8 @@ REROUTE_TRIES = 6
 
 def _reroute(specs: list[CellSpec], params: LpParams, dec: Decomposition, routing: Routing,
              outcomes: list[CellSolution | CellInfeasible], exits: list[Exit], pool: Pool,
-             timing: dict[str, float]) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
+             timing: dict[str, float], memo: _Memo
+             ) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
     """A cell that fails on every exit toward a closer neighbour tries the others, nearest to
     the goal first: an exit into cell n keeps the routing loop-free as long as the exits from n
     on do not come back to the cell (followed with the exits as they are now). The cells that
@@ -190,7 +207,8 @@ def _reroute(specs: list[CellSpec], params: LpParams, dec: Decomposition, routin
             face = face_between(dec, i, n)
             assert face is not None
             tried += 1
-            (sol,) = _solve([replace(specs[i], exit_face=face)], params, [i], pool, None, timing)
+            (sol,) = _solve([replace(specs[i], exit_face=face)], params, [i], pool, None, timing,
+                            memo)
             if isinstance(sol, CellSolution) and sol.violation <= CERT_TOL and sol.S_l <= floor:
                 out[i], exits[i] = sol, FaceExit(face, n)
                 log.info("cell %d: re-routed through face %d to cell %d", i, face, n)
@@ -200,13 +218,13 @@ def _reroute(specs: list[CellSpec], params: LpParams, dec: Decomposition, routin
 
 def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Stage | None,
              unmerged: list[Polygon], failed: list[Polygon] | None,
-             started: float) -> PlanResult:
+             started: float, memo: _Memo) -> PlanResult:
     notes: list[str] = []
     previous: Mission | None = None
     for round_ in range(REFINE_ROUNDS + 1):
         pass_started = time.perf_counter()
         try:
-            result = _plan_once(mission, progress, pool, stage,
+            result = _plan_once(mission, progress, pool, memo, stage,
                                 refine=round_ < REFINE_ROUNDS, unmerged=unmerged,
                                 failed=failed)
         except MissionError as e:
@@ -218,7 +236,7 @@ def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Sta
                          "the failures below are those of the previous size")
             mission, previous = previous, None
             try:
-                result = _plan_once(mission, progress, pool, stage, refine=False,
+                result = _plan_once(mission, progress, pool, memo, stage, refine=False,
                                     unmerged=unmerged, failed=failed)
             except PlanInfeasible as failure:
                 failure.notes = tuple(notes) + failure.notes
@@ -262,7 +280,7 @@ class _Refine(Exception):
         self.size, self.cells, self.n_cells, self.why = size, cells, n_cells, why
 
 
-def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
+def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, memo: _Memo,
                stage: Stage | None = None, *, refine: bool = True,
                unmerged: list[Polygon] | None = None,
                failed: list[Polygon] | None = None) -> PlanResult:
@@ -271,7 +289,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
     t0 = time.perf_counter()
     if stage is not None:
         stage("decomposing")
-    dec = decompose(mission, unmerged=unmerged or ())
+    dec = decompose(mission, unmerged=unmerged or (), memo=memo.meshes)
     t1 = time.perf_counter()
     if stage is not None:
         stage("routing")
@@ -282,9 +300,9 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
     timing: dict[str, float] = {}
     if stage is not None:
         stage("solving")
-    outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing,
+    outcomes, exits = _solve_exits(specs, params, dec, routing, pool, progress, timing, memo,
                                    explicit=mission.cells is not None)
-    outcomes, exits = _reroute(specs, params, dec, routing, outcomes, exits, pool, timing)
+    outcomes, exits = _reroute(specs, params, dec, routing, outcomes, exits, pool, timing, memo)
     failures = [o for o in outcomes if isinstance(o, CellInfeasible)]
     if failures:
         floor = max(4 * mission.vehicle.clearance, 0.5)
@@ -321,7 +339,7 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool,
 
 
 def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, routing: Routing,
-                 pool: Pool, progress: Progress | None, timing: dict[str, float], *,
+                 pool: Pool, progress: Progress | None, timing: dict[str, float], memo: _Memo, *,
                  explicit: bool = True
                  ) -> tuple[list[CellSolution | CellInfeasible], list[Exit]]:
     """Every cell's LP for its routed exit; a cell whose exit is infeasible or weak tries its
@@ -344,7 +362,8 @@ def _solve_exits(specs: list[CellSpec], params: LpParams, dec: Decomposition, ro
                  if isinstance(e, FaceExit) and e.face != specs[i].exit_face else specs[i]
                  for i, e in todo]
         ids = [i for i, _ in todo]
-        outcomes = _solve(cells, params, ids, pool, progress if round_ == 0 else None, timing)
+        outcomes = _solve(cells, params, ids, pool, progress if round_ == 0 else None, timing,
+                          memo)
         again: list[tuple[int, Exit]] = []
         for (i, exit_), o in zip(todo, outcomes):
             if isinstance(o, CellSolution) and o.violation > CERT_TOL:
@@ -480,15 +499,43 @@ def _unsolvable(cell: CellSpec, error: SolverError) -> CellInfeasible:
 
 
 def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
-           progress: Progress | None, timing: dict[str, float]) -> list[Outcome]:
+           progress: Progress | None, timing: dict[str, float], memo: _Memo) -> list[Outcome]:
+    """Each cell's outcome (diagnosed), from ``memo`` where an earlier pass solved the same LP;
+    the others are solved (in ``pool`` when they are many) and kept there."""
     total = len(cells)
-    report = (lambda k: progress(k, total)) if progress is not None else None
-    if pool.jobs > 1 and total >= PARALLEL_MIN_CELLS:
-        pool.used = True
-        outcomes = pool.solve(cells, params, ids, progress=report, timing=timing)
-    else:
-        outcomes = solve_cells(cells, params, ids, progress=report, timing=timing)
-    return _diagnosed(cells, params, outcomes)
+    keys = [(c, params) for c in cells]
+    todo: dict[tuple[CellSpec, LpParams], int] = {}
+    for k, key in enumerate(keys):
+        if key not in memo.outcomes and key not in todo:
+            todo[key] = k
+    new = list(todo.values())
+    known = total - len(new)
+    memo.solved += len(new)
+    memo.reused += known
+    if progress is not None and known:
+        progress(known, total)
+    report = (lambda k: progress(known + k, total)) if progress is not None and new else None
+    if new:
+        batch, batch_ids = [cells[k] for k in new], [ids[k] for k in new]
+        if pool.jobs > 1 and len(new) >= PARALLEL_MIN_CELLS:
+            pool.used = True
+            outcomes = pool.solve(batch, params, batch_ids, progress=report, timing=timing)
+        else:
+            outcomes = solve_cells(batch, params, batch_ids, progress=report, timing=timing)
+        for key, o in zip(todo, _diagnosed(batch, params, outcomes)):
+            memo.outcomes[key] = o
+    return [_as_cell(memo.outcomes[key], i) for key, i in zip(keys, ids)]
+
+
+def _as_cell(outcome: Outcome, i: int) -> Outcome:
+    """A remembered outcome as cell i's (the failures name their cell)."""
+    if isinstance(outcome, CellSolution) or getattr(outcome, "cell", i) == i:
+        return outcome
+    if type(outcome) is CellInfeasible:
+        return CellInfeasible(i, outcome.reason, family=outcome.family)
+    if type(outcome) is SolverError:
+        return SolverError(i, outcome.stage, outcome.status)
+    raise AssertionError(f"unexpected LP outcome {outcome!r}")
 
 
 def _diagnosed(cells: list[CellSpec], params: LpParams, outcomes: list[Outcome]) -> list[Outcome]:
