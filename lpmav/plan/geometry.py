@@ -186,9 +186,14 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = (),
         cells += [pool.cycle(q) for q in quads] + [pool.cycle(t) for t in triangles]
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
     frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats)))
+    if memo is not None and (key, frozen) in memo:  # the same pieces left unmerged as before
+        return memo[key, frozen], sides
     cells = _merge(cells, pool, limit, keep, frozen)
-    return [tuple(pool.points[k] for k in cell)
-            for cell in _ordered(_drop_redundant(cells, pool, keep), pool)], sides
+    out = [tuple(pool.points[k] for k in cell)
+           for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
+    if memo is not None:
+        memo[key, frozen] = out
+    return list(out), sides
 
 
 #: A door jamb: a wall edge at most this long (m) ...

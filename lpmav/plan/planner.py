@@ -114,6 +114,8 @@ class _Memo:
 
     meshes: dict[Any, Any] = field(default_factory=dict)
     outcomes: dict[tuple[CellSpec, LpParams], Outcome] = field(default_factory=dict)
+    #: each pass's outcome by its mission and cells (see ``_plan_once``)
+    passes: dict[Any, Any] = field(default_factory=dict)
     solved: int = 0
     reused: int = 0
 
@@ -291,6 +293,37 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, memo: _M
         stage("decomposing")
     dec = decompose(mission, unmerged=unmerged or (), memo=memo.meshes)
     t1 = time.perf_counter()
+    # the rest of the pass depends on nothing but these: a re-split round whose unmerged
+    # regions leave every cell as it was (the failing cells cannot be split further) meets
+    # a pass it has made before, and its outcome is that pass's
+    key = (mission, refine, dec.cells, dec.no_exit)
+    seen = memo.passes.get(key)
+    if seen is None:
+        try:
+            result = _pass(mission, dec, progress, pool, memo, stage, refine, t0, t1)
+        except _Refine as r:
+            memo.passes[key] = r
+            raise
+        except PlanInfeasible as e:  # kept as raised (the callers add notes to e)
+            memo.passes[key] = (e.cells, e.n_cells, e.layout, e.summary)
+            if failed is not None:
+                failed.extend(dec.cells[f.cell] for f in e.cells)
+            raise
+        memo.passes[key] = result
+        return result
+    if isinstance(seen, PlanResult):
+        return seen
+    if isinstance(seen, _Refine):
+        raise _Refine(seen.size, seen.cells, seen.n_cells, seen.why)
+    cells, n_cells, layout, summary = seen
+    if failed is not None:
+        failed.extend(dec.cells[f.cell] for f in cells)
+    raise PlanInfeasible(cells, n_cells=n_cells, layout=layout, summary=summary)
+
+
+def _pass(mission: Mission, dec: Decomposition, progress: Progress | None, pool: Pool,
+          memo: _Memo, stage: Stage | None, refine: bool, t0: float, t1: float) -> PlanResult:
+    """``_plan_once`` after the decomposition: routing, the LPs, the failures."""
     if stage is not None:
         stage("routing")
     routing = _route(mission, dec)
@@ -319,8 +352,6 @@ def _plan_once(mission: Mission, progress: Progress | None, pool: Pool, memo: _M
                                                      for f in failures)
                        else "infeasible or without progress")
                 raise _Refine(size, tuple(f.cell for f in failures), len(dec.cells), why)
-        if failed is not None:
-            failed.extend(dec.cells[f.cell] for f in failures)
         raise PlanInfeasible(tuple(failures), n_cells=len(dec.cells),
                              layout=_layout(mission, dec, routing, exits),
                              summary=_summary(mission, params, dec, specs, exits, failures))
