@@ -68,7 +68,8 @@ for line in sys.stdin:
         out.update(outcome="ok", cells=len(result.table.cells),
                    digest=hashlib.sha256((json.dumps(table, sort_keys=True)
                                           + "|".join(result.notes)).encode()).hexdigest(),
-                   passes=result.timings.passes, decompose_s=result.timings.decompose_s)
+                   passes=result.timings.passes, decompose_s=result.timings.decompose_s,
+                   lps=getattr(result.timings, "cell_lps", None))
     out.update(wall_s=time.perf_counter() - wall, cpu_s=time.process_time() - cpu)
     print(json.dumps(out), flush=True)
 '''
@@ -138,7 +139,7 @@ def main() -> None:
     for p in planners.values():  # imports and first-call costs, untimed
         p.plan(gen_ragged.ragged_floor(1, width=10.0, step=2.0, gaps=False))
     names = list(planners)
-    head = "seed  width  step  vertices  cells  passes"
+    head = "seed  width  step  vertices  cells  passes    LPs"
     for name in names:
         head += f"  {name}:wall_s  cpu_s  ms/vertex"
     print(head + "  decompose_s  identical  outcome", flush=True)
@@ -151,7 +152,7 @@ def main() -> None:
                 runs[name].append(planners[name].plan(data))
         first = runs["this"][0]
         row = (f"{seed:4d}  {width:5.0f}  {step:4.1f}  {n:8d}  {first.get('cells', 0):5d}  "
-               f"{first.get('passes', '-')!s:>6}")
+               f"{first.get('passes', '-')!s:>6}  {first.get('lps') or '-'!s:>5}")
         rec = {"seed": seed, "width": width, "step": step, "vertices": n,
                "load": os.getloadavg()[0]}
         for name in names:

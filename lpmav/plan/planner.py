@@ -40,7 +40,10 @@ class Timings:
     ``lp_s`` is the wall time of all the LPs. Within it, ``build_s`` (rows and matrices, one
     numpy pass per cell shape), ``solve_s`` (the HiGHS calls of each cell, ``highs_s`` included)
     and ``check_s`` (certificates, slacks and margins) are summed over every process when
-    ``jobs > 1``, like ``highs_s``.
+    ``jobs > 1``, like ``highs_s``. ``passes``: plans made (refinement; the table is the
+    last's), ``earlier_passes_s`` the time before the last; ``cell_lps``: cells' LPs solved in
+    all passes, ``cell_lps_reused``: answers a pass took from an earlier one instead (the same
+    cell, exit and parameters).
     """
 
     decompose_s: float
@@ -55,6 +58,8 @@ class Timings:
     jobs: int = 1
     passes: int = 1
     earlier_passes_s: float = 0.0
+    cell_lps: int = 0
+    cell_lps_reused: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -260,7 +265,8 @@ def _refined(mission: Mission, progress: Progress | None, pool: Pool, stage: Sta
             e.notes = tuple(notes) + e.notes
             raise
         t = replace(result.timings, passes=round_ + 1,
-                    earlier_passes_s=pass_started - started)
+                    earlier_passes_s=pass_started - started, cell_lps=memo.solved,
+                    cell_lps_reused=memo.reused)
         return replace(result, timings=t, notes=tuple(notes) + result.notes)
     raise AssertionError("unreachable: the last pass does not refine")
 
