@@ -9,9 +9,10 @@ of ``--steps`` metres (shorter runs, more vertices), and floors of 2 and 4 times
 middle step). For each: wall vertices, cells, the median wall-clock and CPU time of
 ``lpmav.plan.planner.plan`` (each floor planned in a process that has planned one floor before,
 so imports are not counted), its passes, the last pass's decomposition time, the time per
-vertex, and the outcome (``exit 3`` when the plan fails: how many cells, and the narrow places).
-Last, a least-squares fit of the median time against vertices: the slope (ms per vertex) and the
-exponent k of ``time ~ vertices^k`` (1 is linear).
+vertex, and the outcome (``exit 3`` when the plan fails: how many cells, the first one's
+diagnosis and the narrow places, if the planner names any).
+Last, a least-squares fit of the median time against vertices over the floors that plan: the
+slope (ms per vertex) and the exponent k of ``time ~ vertices^k`` (1 is linear).
 
 ``--compare TREE`` plans every floor with TREE's lpmav too (another checkout, e.g. ``git worktree
 add --detach /tmp/base main``), runs alternating between the two so that the machine's load hits
@@ -57,7 +58,9 @@ for line in sys.stdin:
     except PlanInfeasible as e:
         out.update(outcome="exit 3", cells=e.n_cells, failing=len(e.cells),
                    digest=hashlib.sha256((str(e) + "|".join(e.notes)).encode()).hexdigest(),
-                   summary=e.summary.splitlines()[0] if e.summary else "")
+                   summary="; ".join([str(e.cells[0])[:160]] + [
+                       line for line in e.summary.splitlines()
+                       if line.startswith("narrow places")]))
     except MissionError as e:
         out.update(outcome="error", digest=str(e), summary=str(e))
     else:
@@ -154,7 +157,7 @@ def main() -> None:
         row = (f"{seed:4d}  {width:5.0f}  {step:4.1f}  {n:8d}  {first.get('cells', 0):5d}  "
                f"{first.get('passes', '-')!s:>6}  {first.get('lps') or '-'!s:>5}")
         rec = {"seed": seed, "width": width, "step": step, "vertices": n,
-               "load": os.getloadavg()[0]}
+               "load": os.getloadavg()[0], "outcome": first["outcome"]}
         for name in names:
             wall = statistics.median(o["wall_s"] for o in runs[name])
             cpu = statistics.median(o["cpu_s"] for o in runs[name])
@@ -172,9 +175,9 @@ def main() -> None:
         row += f"  {dec if dec is None else f'{dec:11.2f}'!s:>11}  {identical:>9}  {outcome}"
         print(row, flush=True)
         raw.append(rec)
-    for name in names:
-        print(f"{name} ({planners[name].tree}): "
-              f"{fit([(r['vertices'], r[name]['wall_s']) for r in raw])}")
+    for name in names:  # the floors that plan (an exit 3 stops after other work)
+        print(f"{name} ({planners[name].tree}), floors that plan: " + fit(
+            [(r["vertices"], r[name]["wall_s"]) for r in raw if r["outcome"] == "ok"]))
     print(machine_line())
     for p in planners.values():
         p.close()

@@ -552,6 +552,7 @@ def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
     if progress is not None and known:
         progress(known, total)
     report = (lambda k: progress(known + k, total)) if progress is not None and new else None
+    fresh: dict[tuple[CellSpec, LpParams], Outcome] = {}
     if new:
         batch, batch_ids = [cells[k] for k in new], [ids[k] for k in new]
         if pool.jobs > 1 and len(new) >= PARALLEL_MIN_CELLS:
@@ -559,9 +560,11 @@ def _solve(cells: list[CellSpec], params: LpParams, ids: list[int], pool: Pool,
             outcomes = pool.solve(batch, params, batch_ids, progress=report, timing=timing)
         else:
             outcomes = solve_cells(batch, params, batch_ids, progress=report, timing=timing)
-        for key, o in zip(todo, _diagnosed(batch, params, outcomes)):
+        fresh = dict(zip(todo, _diagnosed(batch, params, outcomes)))
+        for key, o in fresh.items():
             memo.outcomes[key] = o
-    return [_as_cell(memo.outcomes[key], i) for key, i in zip(keys, ids)]
+    return [_as_cell(fresh[key] if key in fresh else memo.outcomes[key], i)
+            for key, i in zip(keys, ids)]
 
 
 def _as_cell(outcome: Outcome, i: int) -> Outcome:
