@@ -45,13 +45,17 @@ def _outcome(mission: Any) -> tuple[str, Any]:
     return "ok", (json.dumps(table, sort_keys=True), result.notes, result.timings.passes)
 
 
-@pytest.mark.parametrize("seed, step, expected", [
-    (1, 1.0, "ok"),       # refined once: two passes
-    (10, 2.0, "exit 3"),  # re-split three times, its failing cell already a single piece
+@pytest.mark.parametrize("seed, step, clearance, expected", [
+    (1, 1.0, 0.3, "ok"),       # refined: two passes
+    # doors of 0.85 m hold no 0.45 m clearance: re-split three times, the last rounds' cells
+    # those of the round before
+    (10, 2.0, 0.45, "exit 3"),
 ])
-def test_the_memo_changes_nothing_the_user_sees(seed: int, step: float, expected: str,
+def test_the_memo_changes_nothing_the_user_sees(seed: int, step: float, clearance: float,
+                                                expected: str,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    mission = parse(gen_ragged.ragged_floor(seed, step=step, gaps=False), source="r.yaml")
+    mission = parse(gen_ragged.ragged_floor(seed, step=step, gaps=False, clearance=clearance),
+                    source="r.yaml")
     remembered = _outcome(mission)
     assert remembered[0] == expected
     real = planner._Memo
