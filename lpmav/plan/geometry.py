@@ -187,7 +187,7 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = (),
     keep = frozenset({pool.index[goal]} if goal is not None and goal in pool.index else ())
     frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats)))
     if memo is not None and (key, frozen) in memo:  # the same pieces left unmerged as before
-        return memo[key, frozen], sides
+        return list(memo[key, frozen]), sides
     cells = _merge(cells, pool, limit, keep, frozen)
     out = [tuple(pool.points[k] for k in cell)
            for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
