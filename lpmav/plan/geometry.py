@@ -16,6 +16,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import shapely
@@ -67,18 +68,21 @@ class Decomposition:
     no_exit: frozenset[tuple[int, int]] = frozenset()
 
 
-def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = ()) -> Decomposition:
+def decompose(mission: Mission, *, unmerged: Sequence[Polygon] = (),
+              memo: dict[Any, Any] | None = None) -> Decomposition:
     """Cells of a checked mission (explicit or auto), the goal split done, numbered and linked.
 
     ``unmerged`` (auto cells only): regions, usually cells whose LP failed, where the layer
     quads and triangles are left as they are instead of merged (see ``auto_cells``).
+    ``memo``: a dict the caller keeps between calls on the same map (one plan's passes), where
+    the layer and triangles of each cell size are kept (they do not depend on ``unmerged``).
     """
     tol = tolerances(mission.boundary).length
     sides: set[frozenset[Point]] = set()
     if mission.cells is not None:
         cells = [tuple(c) for c in mission.cells]
     else:
-        cells, sides = _auto_cells(mission, unmerged)
+        cells, sides = _auto_cells(mission, unmerged, memo)
     if isinstance(mission.objective, Goal):
         cells = split_goal(cells, mission.objective.point, tol)
     dec = build(cells)
@@ -146,7 +150,8 @@ def auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()) -> list[Polyg
     return _auto_cells(mission, unmerged)[0]
 
 
-def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
+def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = (),
+                memo: dict[Any, Any] | None = None
                 ) -> tuple[list[Polygon], set[frozenset[Point]]]:
     """Convex cells tiling the free space of a mission with ``cells: auto``.
 
@@ -165,15 +170,21 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     pool = _VertexPool()
     step = limit / 2 if limit is not None else math.inf
     clearance = mission.vehicle.clearance
-    throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
-    try:
-        jambs = frozenset(t[k] for t in throats for k in (1, 2, 5, 6))
-        meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed, jambs)
-                  for piece in pieces]
-    except (_NoThroats, MissionError):
-        if not throats:
-            raise
-        throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
+    key = (mission.boundary, mission.obstacles, limit, goal, clearance)
+    if memo is not None and key in memo:
+        throats, meshes, fixed = memo[key]
+    else:
+        throats, pieces, fixed = door_throats(free, step, goal, tol, clearance)
+        try:
+            jambs = frozenset(t[k] for t in throats for k in (1, 2, 5, 6))
+            meshes = [layered_mesh(piece, limit, goal, tol, clearance, fixed, jambs)
+                      for piece in pieces]
+        except (_NoThroats, MissionError):
+            if not throats:
+                raise
+            throats, meshes = [], [layered_mesh(free, limit, goal, tol, clearance)]
+        if memo is not None:  # read only from here on
+            memo[key] = throats, meshes, fixed
     cells = [pool.cycle(t) for t in throats]
     # no exit across a taper, nor across the face from its tip to the spur end below it
     sides = {frozenset((t[k], t[(k + 1) % 8])) for t in throats for k in (0, 2, 4, 6)}
@@ -191,9 +202,14 @@ def _auto_cells(mission: Mission, unmerged: Sequence[Polygon] = ()
     frozen = _inside_any(cells, pool, unmerged) | frozenset(range(len(throats))) | frozenset(
         i for i, c in enumerate(cells) if len(c) == 4
         and frozenset(pool.points[k] for k in c) in ends)
+    if memo is not None and (key, frozen) in memo:  # the same pieces left unmerged as before
+        return list(memo[key, frozen]), sides
     cells = _merge(cells, pool, limit, keep, frozen)
-    return [tuple(pool.points[k] for k in cell)
-            for cell in _ordered(_drop_redundant(cells, pool, keep), pool)], sides
+    out = [tuple(pool.points[k] for k in cell)
+           for cell in _ordered(_drop_redundant(cells, pool, keep), pool)]
+    if memo is not None:
+        memo[key, frozen] = out
+    return list(out), sides
 
 
 #: A door jamb: a wall edge at most this long (m) ...
@@ -429,8 +445,13 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
         pts.add(goal)
     if limit is not None:
         edge = inner.boundary
-        pts |= {p for p in _lattice(free, step) if inner.contains(shapely.Point(p))
-                and edge.distance(shapely.Point(p)) >= step / 4}
+        lattice = sorted(_lattice(free, step))
+        if lattice:  # vectorised (the same predicates, one call each)
+            xy = np.array(lattice)
+            shapely.prepare(inner)
+            ok = shapely.contains_xy(inner, xy[:, 0], xy[:, 1])
+            ok[ok] = shapely.distance(edge, shapely.points(xy[ok])) >= step / 4
+            pts |= {p for p, keep_p in zip(lattice, ok.tolist()) if keep_p}
     budget = 20 * len(pts) + 1000
     for _ in range(64):
         triangles = _inner_triangles(Delaunay, sorted(pts), inner, tol)
@@ -534,14 +555,17 @@ def _inner_triangles(delaunay: type, pts: list[Point], inner: ShPolygon,
     """Delaunay triangles of ``pts`` inside ``inner``, counter-clockwise."""
     coords = np.array(pts)
     tri = delaunay(coords)
-    out = []
+    kept, cx, cy = [], [], []
     for a, b, c in tri.simplices.tolist():
         t = (pts[a], pts[b], pts[c])
         area = signed_area(t)
-        cx, cy = (t[0][0] + t[1][0] + t[2][0]) / 3, (t[0][1] + t[1][1] + t[2][1]) / 3
-        if abs(area) > tol * tol and shapely.contains_xy(inner, cx, cy):
-            out.append(t if area > 0 else (t[0], t[2], t[1]))
-    return out
+        if abs(area) > tol * tol:
+            kept.append(t if area > 0 else (t[0], t[2], t[1]))
+            cx.append((t[0][0] + t[1][0] + t[2][0]) / 3)
+            cy.append((t[0][1] + t[1][1] + t[2][1]) / 3)
+    shapely.prepare(inner)  # one index for every centroid (unprepared: a pass over all walls each)
+    inside = shapely.contains_xy(inner, np.array(cx), np.array(cy)).tolist() if kept else []
+    return [t for t, ok in zip(kept, inside) if ok]
 
 
 def _jitter(p: Point) -> float:
@@ -870,7 +894,8 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
                 else:
                     shallow.update({(i, k), (i, (k + 1) % n)})
     shapely.prepare(free)  # one index for all the segments (and every round of _layer)
-    hit = np.flatnonzero(~shapely.covered_by(lines, free)).tolist()
+    # covers(free, lines), not covered_by(lines, free): only a prepared *first* argument is used
+    hit = np.flatnonzero(~shapely.covers(free, lines)).tolist()
     tree = shapely.STRtree(lines)
     left, right = tree.query(lines, predicate="intersects")
     for a, b in zip(left.tolist(), right.tolist()):
@@ -901,6 +926,11 @@ def _unit(x: float, y: float) -> Point:
     return (x / n, y / n)
 
 
+#: Walls of a free space from which ``_RayCaster.reach`` intersects a ray with the walls near it
+#: only (below, one GEOS call on all of them is as fast).
+NEAR_WALLS = 300
+
+
 class _RayCaster:
     """Distances along rays from wall vertices to the walls of one free space.
 
@@ -922,7 +952,14 @@ class _RayCaster:
         self.segments = np.concatenate([np.stack([c[:-1], c[1:]], axis=1) for c in
                                         (shapely.get_coordinates(r) for r in
                                          (free.exterior, *free.interiors))])
-        self.tree = shapely.STRtree(shapely.linestrings(self.segments))
+        self.lines = shapely.linestrings(self.segments)
+        self.tree = shapely.STRtree(self.lines)
+        # the walls that hold the boundary's extreme coordinates: GEOS's snapping tolerance (if
+        # it has to snap) follows the inputs' envelope, which these keep that of every wall
+        ends = self.segments.reshape(-1, 2)
+        self.extremes = sorted({int(k) // 2 for k in (ends[:, 0].argmin(), ends[:, 0].argmax(),
+                                                      ends[:, 1].argmin(), ends[:, 1].argmax())})
+        self.ends = [np.ascontiguousarray(self.segments[:, i, j]) for i in (0, 1) for j in (0, 1)]
 
     def reach(self, q: Point, m: Point, *, beyond: float = math.inf) -> float:
         """Distance from q along m to the next wall (the ray starts just off q), or ``far``
@@ -930,13 +967,33 @@ class _RayCaster:
         far = self.far
         if self.short_ok and beyond < far and self._clear(q, m, beyond * (1 + 1e-6)):
             return far
-        ray = shapely.LineString([q, (q[0] + far * m[0], q[1] + far * m[1])])
+        end = (q[0] + far * m[0], q[1] + far * m[1])
+        ray = shapely.LineString([q, end])
         best = far
-        for x, y in shapely.get_coordinates(ray.intersection(self.boundary)):
+        # on a large map, the ray against the walls near it only, not a pass over every wall
+        walls = (self.boundary if len(self.segments) < NEAR_WALLS
+                 else shapely.multilinestrings(self.lines[self._near(q, end, 2e-6 * far)]))
+        for x, y in shapely.get_coordinates(ray.intersection(walls)):
             d = math.hypot(x - q[0], y - q[1])
             if d > 1e-6 * far:  # not the wall the ray starts on (a cut point is a hair off it)
                 best = min(best, d)
         return best
+
+    def _near(self, q: Point, end: Point, pad: float) -> list[int]:
+        """The walls that may come within ``pad / 2`` of the segment q-end (a superset: those
+        whose ends straddle its line within ``pad`` and whose span along it overlaps it), and
+        the walls in ``extremes``. A wall farther than 1e-6 far meets no part of the ray,
+        snapped or not: intersecting the ray with these alone is intersecting it with all."""
+        length = math.hypot(end[0] - q[0], end[1] - q[1])
+        ux, uy = (end[0] - q[0]) / length, (end[1] - q[1]) / length
+        ax, ay = self.ends[0] - q[0], self.ends[1] - q[1]
+        bx, by = self.ends[2] - q[0], self.ends[3] - q[1]
+        sa, sb = ay * ux - ax * uy, by * ux - bx * uy  # across the ray
+        ta, tb = ax * ux + ay * uy, bx * ux + by * uy  # along it
+        keep = ((np.minimum(sa, sb) <= pad) & (np.maximum(sa, sb) >= -pad)
+                & (np.maximum(ta, tb) >= -pad) & (np.minimum(ta, tb) <= length + pad))
+        keep[self.extremes] = True
+        return np.flatnonzero(keep).tolist()
 
     def _clear(self, q: Point, m: Point, length: float) -> bool:
         """No wall within ``1e-6 far`` of the ray's first ``length`` but those through q, and
