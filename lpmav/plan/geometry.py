@@ -591,10 +591,22 @@ def _halves(quad: list[Point]) -> list[list[Point]]:
 
 
 def _halved_to(limit: float | None, quad: list[Point]) -> list[list[Point]]:
-    """The quad, halved until every piece's diameter is within ``limit``."""
-    if limit is None or diameter(quad) <= limit:
+    """The quad, halved until every piece's diameter is within ``limit``, or until halving no
+    longer makes it smaller (a piece no longer than its layer is deep: its depth is the layer's,
+    not the cell size's, to choose).
+
+    >>> [len(_halved_to(2.0, [(x, 0.0), (0.0, 0.0), (0.0, 0.45), (x, 0.45)])) for x in (1, 5, 9)]
+    [1, 4, 8]
+    >>> len(_halved_to(0.1, [(1.0, 0.0), (0.0, 0.0), (0.0, 0.45), (1.0, 0.45)]))  # deeper than 0.1
+    8
+    """
+    size = diameter(quad)
+    if limit is None or size <= limit:
         return [quad]
-    return [q for half in _halves(quad) for q in _halved_to(limit, half)]
+    halves = _halves(quad)
+    if max(diameter(h) for h in halves) > 0.95 * size:
+        return [quad]
+    return [q for half in halves for q in _halved_to(limit, half)]
 
 
 def _inner_rings(rings: list[list[Point]], quads: dict[tuple[Point, Point], list[Point]],
