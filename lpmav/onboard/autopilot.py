@@ -44,11 +44,15 @@ class Outcome:
 
 
 class Aborted(Exception):
-    """Raised inside the loop to end the flight: ``status`` 1 unless the operator stopped it."""
+    """Raised inside the loop to end the flight: ``status`` 1 unless the operator stopped it.
 
-    def __init__(self, reason: str, *, status: int = 1, recover: bool = True) -> None:
+    ``recover``: hover and switch to the holding mode afterwards; ``land``: then land (True),
+    or not (False), whatever ``--on-abort`` says; None: as ``--on-abort`` says."""
+
+    def __init__(self, reason: str, *, status: int = 1, recover: bool = True,
+                 land: bool | None = None) -> None:
         super().__init__(reason)
-        self.reason, self.status, self.recover = reason, status, recover
+        self.reason, self.status, self.recover, self.land = reason, status, recover, land
 
 
 class SequenceOptions(Protocol):

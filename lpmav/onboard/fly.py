@@ -205,7 +205,7 @@ class Flight(Sequences):
             self._event("failsafe" if e.status else "operator", e.reason,
                         "error" if e.status else "info")
             if e.recover and self.tm.flavor is not None and self.flying:
-                self._recover()
+                self._recover(land=e.land)
             return Outcome(e.status, e.reason)
         except KeyboardInterrupt:
             self._event("operator", "stopped by operator (Ctrl-C): hover and hold")
@@ -393,11 +393,12 @@ class Flight(Sequences):
     def _stalled(self, text: str, now: float) -> float | None:
         """The watchdog fired: say so and act per --on-stall; returns when holding began."""
         action = self.o.on_stall
-        if action == "land":
-            raise Aborted(f"{text}: landing", recover=True)
         what = {"hold": f"holding; abort in {self.o.stall_patience_s:g} s",
+                "land": "landing (--on-stall land)",
                 "continue": "continuing (--on-stall continue)"}[action]
         self._event("stall", f"{text}: {what}", "warning")
+        if action == "land":  # lands whatever --on-abort says: the operator asked for it
+            raise Aborted(f"{text}: landing", recover=True, land=True)
         return now if action == "hold" else None
 
     def _goal_fix(self, cmd: Command, fixes: dict[int, tuple[float, float]]

@@ -380,14 +380,10 @@ controller: {c_b: 0.2, c_v: 0.1}
 """
 
 
-@pytest.mark.e2e
-def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
-                                                               tmp_path: Path) -> None:
+def _stuck_table(tmp_path: Path) -> tuple[Path, Path, tuple[float, float], int]:
     """A cell whose gains make no progress (the planner's progress floor never writes one, so the
     table is edited: the start cell's K1 zeroed, its S_l 0, as a vehicle that cannot follow its
-    field would look): the vehicle stays inside it; past max(2 x the cell's expected exit, 15 s)
-    the watchdog says so, holds position for --stall-patience, then aborts to LOITER (exit 1),
-    a stall event in the log."""
+    field would look): (gains, world, start, the cell's id)."""
     import json
 
     from lpmav import gains as gains_mod
@@ -410,6 +406,16 @@ def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
     if cell.get("margins"):
         cell["margins"]["exit_time_s"] = None
     gains_path.write_text(json.dumps(data), encoding="utf-8")
+    return gains_path, world, start, ids
+
+
+@pytest.mark.e2e
+def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
+                                                               tmp_path: Path) -> None:
+    """The vehicle stays inside a cell without progress (``_stuck_table``); past max(2 x the
+    cell's expected exit, 15 s) the watchdog says so, holds position for --stall-patience, then
+    aborts to LOITER (exit 1), a stall event in the log."""
+    gains_path, world, start, ids = _stuck_table(tmp_path)
     run = launch(world, gains_path, at=start, log=True, fly=("--stall-patience", "3"))
     flight = run.finish(timeout=90)
     assert flight.status == 1, flight.out
@@ -418,6 +424,28 @@ def test_watchdog_holds_then_aborts_in_a_cell_without_progress(launch: Launcher,
     assert stall and int(stall.group(1)) >= max(2 * int(stall.group(2)), 15), flight.out
     assert flight.lines[-1].startswith(f"aborted: no progress in cell {ids}"), flight.out
     assert flight.truth.mode[-1] == "LOITER"
+    assert flight.log is not None
+    events = [e for e in replay.read(flight.log).events if e.kind == "stall"]
+    assert len(events) == 1 and events[0].level == "warning"
+    min_clearance(flight.truth, flight.world)
+
+
+@pytest.mark.e2e
+def test_watchdog_on_stall_land_lands_without_on_abort_land(launch: Launcher,
+                                                            tmp_path: Path) -> None:
+    """``--on-stall land`` alone (``--on-abort`` left at its default, hold): the stall is said and
+    recorded, and the vehicle lands (the mock's truth: LAND, down on the ground), exit 1."""
+    gains_path, world, start, ids = _stuck_table(tmp_path)
+    run = launch(world, gains_path, at=start, log=True, fly=("--on-stall", "land"))
+    flight = run.finish(timeout=90)
+    assert flight.status == 1, flight.out
+    assert re.search(rf"^stall: no progress in cell {ids} for \d+ s; expected exit \(no "
+                     r"certified time\) \d+ s: landing \(--on-stall land\)$", flight.out,
+                     re.MULTILINE), flight.out
+    assert re.search(r"^land: landing$", flight.out, re.MULTILINE), flight.out
+    assert flight.lines[-1].startswith(f"aborted: no progress in cell {ids}"), flight.out
+    assert "LAND" in set(flight.truth.mode), set(flight.truth.mode)
+    assert flight.truth.up[-1] < 0.05, f"not landed: {flight.summary()}"
     assert flight.log is not None
     events = [e for e in replay.read(flight.log).events if e.kind == "stall"]
     assert len(events) == 1 and events[0].level == "warning"
