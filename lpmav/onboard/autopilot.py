@@ -33,6 +33,12 @@ if TYPE_CHECKING:
 TAKEOFF_ROUNDS = 3
 #: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
+#: ``--on-goal land``: the descent on the final approach's position target at the goal (m/s),
+#: down to this height (m), where the autopilot's own landing takes over for the touchdown.
+DESCENT_M_S = 0.5
+HANDOVER_M = 0.3
+#: ... given up (and the autopilot's landing asked for) this long after it should have ended (s).
+DESCENT_SLACK_S = 5.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,6 +96,7 @@ class Sequences(ABC):
     say: Callable[[str], None]
     altitude_m: float
     period_s: float
+    _target_ned: tuple[float, float] | None  # the final approach's target (north, east)
     flying: bool
     airborne: bool
     airborne_t: float
@@ -111,6 +118,11 @@ class Sequences(ABC):
     @abstractmethod
     def _check_vehicle(self) -> None:
         """Raise Aborted on a failsafe (link lost, reboot, disarm, pilot takeover, landing)."""
+
+    @abstractmethod
+    def _send_target(self, p_ned: tuple[float, float, float],
+                     v_ned: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Send a position target with a velocity feed-forward (local NED)."""
 
     def _check_setpoint_timeout(self, param: str) -> None:
         """Warn when a link cut could carry the vehicle through the clearance band: the autopilot
@@ -284,6 +296,7 @@ class Sequences(ABC):
         assert self.tm.flavor is not None
         self._event("done", reason)
         if self.o.on_goal == "land":
+            self._descend_at_goal()
             self._land()
             return Outcome(0, reason + "; landed")
         self.streaming = True  # hover until the holding mode takes over
@@ -303,6 +316,35 @@ class Sequences(ABC):
                 self._land()
         except Aborted as e:
             self._event("recovery", f"recovery incomplete: {e.reason}", "warning")
+
+    def _descend_at_goal(self) -> None:
+        """``--on-goal land`` after the final approach: descend on its position target at the goal
+        (DESCENT_M_S, down to HANDOVER_M), so that the autopilot's own landing starts where the
+        vehicle is held, not where it happened to be heading: PX4's LAND re-plans from the
+        vehicle's position and velocity when it starts and wandered 0.2-0.3 m on SIH while
+        descending from 1.5 m; ArduPilot's LAND holds within 0.05 m. The target stays fixed in
+        the autopilot's frame for these few seconds. Without an approach target (``--no-approach``,
+        a patrol), nothing: the autopilot lands where it is."""
+        if self._target_ned is None or self.tm.altitude_m is None:
+            return
+        north, east = self._target_ned
+        start, top = self.clock(), self.tm.altitude_m
+        if top <= HANDOVER_M:
+            return
+        self._event("land", f"descending on the position target at the goal to {HANDOVER_M:g} m")
+        self.streaming = False  # every setpoint below is the target's
+        deadline = start + (top - HANDOVER_M) / DESCENT_M_S + DESCENT_SLACK_S
+        while (self.tm.altitude_m or 0.0) > HANDOVER_M + 0.05:
+            now = self.clock()
+            if now > deadline:
+                self._event("land", f"still at {self.tm.altitude_m:.2f} m after the descent: "
+                            "landing from there", "warning")
+                return
+            self._check_vehicle()
+            height = max(HANDOVER_M, top - DESCENT_M_S * (now - start))
+            self._send_target((north, east, -height),
+                              (0.0, 0.0, DESCENT_M_S if height > HANDOVER_M else 0.0))
+            self._pump(self.period_s)
 
     def _land(self) -> None:
         self.airborne = False  # landing is now expected

@@ -93,8 +93,6 @@ PHASE_GAIN = 0.3
 FIX_WAIT_S = 0.0015
 #: The final approach's position target is smoothed over this time constant (s): fix noise.
 TARGET_SMOOTHING_S = 0.3
-#: "Goal reached" allows this many times --goal-speed while the approach holds at the goal.
-HOLD_SPEED_FACTOR = 2.0
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
 #: Requests of the setpoint-timeout parameter at connect (0.5 s apart) over a lossy link.
@@ -679,10 +677,10 @@ class _GoalWatch:
     fixes too (the mean of the window's second half against its first half): PX4 SIH's velocity
     estimate reads up to 0.8 m/s while its position estimate holds within 0.1 m, and a vehicle
     that does move shows it in its fixes. While the final approach holds a position target at
-    the goal (``holding``) the vehicle is not passing over it but wandering round it with the
-    autopilot's position hold (PX4 SIH: 0.2-0.4 m/s at times), so the speed allowed is
-    ``HOLD_SPEED_FACTOR`` times larger, and the mean distance (not only the mean fix) must lie
-    within the tolerance.
+    the goal (``holding``) the vehicle wanders round it with the autopilot's position hold, so
+    the mean distance (not only the mean fix) must lie within the tolerance. The speed allowed
+    is the same: a vehicle declared there while still passing over the goal at 0.2-0.3 m/s (as
+    PX4 SIH on its GPS estimate wanders) overshoots by as much when it lands or holds.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
     >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
@@ -690,10 +688,12 @@ class _GoalWatch:
     >>> w = _GoalWatch(1.0, 0.1, 0.15)  # passing over the goal at 0.3 m/s
     >>> any(w.update(t / 10, (0.3 - 0.03 * t, 0.0)) for t in range(21))
     False
-    >>> def drift(holding):  # wandering across the goal at 0.2 m/s
+    >>> def drift(holding, speed):  # wandering across the goal
     ...     w = _GoalWatch(1.0, 0.1, 0.15)
-    ...     return any(w.update(t / 10, (0.12 - 0.02 * t, 0.0), holding=holding) for t in range(13))
-    >>> drift(holding=False), drift(holding=True)
+    ...     step = speed / 10
+    ...     return any(w.update(t / 10, (0.6 * step - step * t, 0.0), holding=holding)
+    ...                for t in range(13))
+    >>> drift(holding=True, speed=0.2), drift(holding=True, speed=0.1)
     (False, True)
     """
 
@@ -732,6 +732,5 @@ class _GoalWatch:
         moved = math.hypot(sum(w[1] for w in second) / len(second) - sum(w[1] for w in first)
                            / half, sum(w[2] for w in second) / len(second)
                            - sum(w[2] for w in first) / half)
-        limit = self.speed_m_s * (HOLD_SPEED_FACTOR if holding else 1.0)
-        return span > 0 and moved / span < limit
+        return span > 0 and moved / span < self.speed_m_s
 

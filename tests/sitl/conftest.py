@@ -32,6 +32,8 @@ REPO = Path(__file__).resolve().parents[2]
 SHARED_SITL = Path(__file__).parents[2].parent / "shared" / "sitl"
 ROOM = Path(__file__).resolve().parent / "room.yaml"
 
+#: The radius PX4's map projection uses (m).
+EARTH_RADIUS_M = 6371000.0
 #: HEARTBEAT.autopilot of each flavor.
 AUTOPILOT_ID = {"ardupilot": mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                 "px4": mavutil.mavlink.MAV_AUTOPILOT_PX4}
@@ -99,10 +101,31 @@ def start_ardupilot(procs: Procs, d: Path, n: int, *extra: str) -> subprocess.Po
                         "-w", *extra], cwd=d, out=d / "sitl.log")
 
 
-def start_px4(procs: Procs, d: Path, n: int) -> subprocess.Popen[bytes]:
+#: Where PX4 SIH's estimator takes its position from in the flights: ``mocap`` (default: an
+#: indoor position source, ``tools/mocap_sender.py`` feeding SIH's ground truth back as external
+#: vision, GPS not fused), or ``gps`` (SIH's simulated GPS, PX4's defaults: its estimate slides
+#: 0.2-0.5 m against the truth, README "Flying a real autopilot"). LPMAV_SITL_PX4_POSITION=gps
+#: flies the latter.
+PX4_POSITION = os.environ.get("LPMAV_SITL_PX4_POSITION", "mocap")
+#: PX4's parameters for the mocap: fuse external vision's position (EKF2_EV_CTRL bits 0, 1),
+#: not GPS, height from vision (read at boot only), the sender's latency (ms) and accuracy (m).
+PX4_MOCAP_PARAMS = {"EKF2_GPS_CTRL": "0", "EKF2_EV_CTRL": "3", "EKF2_HGT_REF": "3",
+                    "EKF2_EV_DELAY": "15", "EKF2_EVP_NOISE": "0.02"}
+MOCAP_EXTRA: list[str] = []
+#: SIH's display link, which carries its ground truth (HIL_STATE_QUATERNION): PX4 on 19450+N
+#: sends to 19410+N (PX4's px4-rc.mavlink for sihsim).
+SIH_TRUTH_PORT = 19410
+
+
+def start_px4(procs: Procs, d: Path, n: int,
+              position: str = PX4_POSITION) -> subprocess.Popen[bytes]:
     """PX4 SIH instance ``n`` as ``run-px4 DIR N`` does. PX4's start scripts call its modules by
     their ``px4-NAME`` links on PATH; this gives them a bin folder of real symbolic links (the
-    shared copy may hold them as plain files)."""
+    shared copy may hold them as plain files). ``position`` "mocap": PX4's own hook for user
+    parameters, ``px4-rc.params`` (sourced from PATH after the airframe's defaults), sets
+    PX4_MOCAP_PARAMS, and ``tools/mocap_sender.py`` feeds the ground truth back to it."""
+    if position not in ("mocap", "gps"):
+        raise ValueError(f"LPMAV_SITL_PX4_POSITION: expected mocap or gps, got {position!r}")
     bin_dir = d / "bin"
     bin_dir.mkdir(parents=True, exist_ok=True)
     (d / "rootfs").mkdir(exist_ok=True)
@@ -114,11 +137,21 @@ def start_px4(procs: Procs, d: Path, n: int) -> subprocess.Popen[bytes]:
                 (bin_dir / f.name).write_bytes(f.read_bytes())
             else:
                 (bin_dir / f.name).symlink_to("px4")
+    params = PX4_MOCAP_PARAMS if position == "mocap" else {}
+    (bin_dir / "px4-rc.params").write_text(
+        "#!/bin/sh\n" + "".join(f"param set {k} {v}\n" for k, v in params.items()),
+        encoding="utf-8")
     env = {**os.environ, "PATH": f"{bin_dir}:{os.environ.get('PATH', '')}",
            "PX4_SYS_AUTOSTART": "10040", "PX4_SIM_MODEL": "sihsim_quadx",
            "PX4_SIMULATOR": "sihsim", "HEADLESS": "1"}
-    return procs.start([str(bin_dir / "px4"), "-d", "-i", str(n), "-w", str(d / "rootfs"),
-                        str(SHARED_SITL / "px4" / "etc")], cwd=d, out=d / "px4.log", env=env)
+    px4 = procs.start([str(bin_dir / "px4"), "-d", "-i", str(n), "-w", str(d / "rootfs"),
+                       str(SHARED_SITL / "px4" / "etc")], cwd=d, out=d / "px4.log", env=env)
+    if position == "mocap":
+        procs.start([sys.executable, str(REPO / "tools" / "mocap_sender.py"), "--link",
+                     f"udpin:127.0.0.1:{SIH_TRUTH_PORT + n}", "--rate", "50", "--noise", "0.005",
+                     "--latency-ms", "10-20", "--seed", str(n), *MOCAP_EXTRA],
+                    cwd=d, out=d / "mocap_sender.out")
+    return px4
 
 
 # --- the observer: the autopilot's own account ----------------------------------------------
@@ -137,6 +170,11 @@ class Observer:
     acks: list[tuple[float, int, int]] = field(default_factory=list)
     target: tuple[int, int] | None = None
     stop: bool = False
+    #: PX4 SIH's ground truth (HIL_STATE_QUATERNION: the simulator's own state, not the
+    #: estimate) ``(t, lat_deg, lon_deg, alt_m, vn, ve)``, and the estimator's origin
+    #: (GPS_GLOBAL_ORIGIN) ``(lat_deg, lon_deg)`` that puts it in the estimate's local frame.
+    truth: list[tuple[float, float, float, float, float, float]] = field(default_factory=list)
+    ekf_origin: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         self.conn: Any = None
@@ -183,11 +221,19 @@ class Observer:
                 self.beats.append((now, mavutil.mode_string_v10(msg), armed))
                 if now > next_ask:  # LOCAL_POSITION_NED at 50 Hz (ArduPilot streams less)
                     self.command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 20000)
+                    if self.flavor == "px4":  # SIH's ground truth, and the estimator's origin
+                        self.command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 115, 20000)
+                        self.command(mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 49)
                     next_ask = now + 5.0
             elif self.target is None or msg.get_srcSystem() != self.target[0]:
                 continue
             elif kind == "LOCAL_POSITION_NED":
                 self.samples.append((now, msg.x, msg.y, msg.z, msg.vx, msg.vy))
+            elif kind == "HIL_STATE_QUATERNION":
+                self.truth.append((now, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                                   msg.vx * 0.01, msg.vy * 0.01))
+            elif kind == "GPS_GLOBAL_ORIGIN":
+                self.ekf_origin = (msg.latitude * 1e-7, msg.longitude * 1e-7)
             elif kind == "STATUSTEXT":
                 self.texts.append((now, msg.text))
             elif kind == "COMMAND_ACK":
@@ -220,6 +266,16 @@ class Observer:
 
     def state(self) -> tuple[str, bool] | None:
         return (self.beats[-1][1], self.beats[-1][2]) if self.beats else None
+
+    def truth_local(self) -> list[tuple[float, float, float]]:
+        """The ground truth ``(t, north, east)`` in the estimator's local frame (flat earth
+        about its origin; empty without an origin or a ground truth)."""
+        if self.ekf_origin is None:
+            return []
+        lat0, lon0 = self.ekf_origin
+        k = math.pi / 180 * EARTH_RADIUS_M
+        c = math.cos(math.radians(lat0))
+        return [(t, (lat - lat0) * k, (lon - lon0) * k * c) for t, lat, lon, *_ in self.truth]
 
     def position(self) -> tuple[float, float, float] | None:
         """Latest (east, north, up) in the local frame."""
@@ -260,6 +316,7 @@ class Flight:
     t0: float = 0.0
     t1: float = 0.0
     track: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, up
+    truth: list[tuple[float, float, float]] = field(default_factory=list)  # t, x, y (PX4 SIH)
     beats: list[tuple[float, str, bool]] = field(default_factory=list)
     texts: list[tuple[float, str]] = field(default_factory=list)
     notes: dict[str, Any] = field(default_factory=dict)
@@ -313,6 +370,11 @@ def run_fly(procs: Procs, d: Path, name: str, obs: Observer, gains: Path, link: 
     with open(d / f"{name}.observed.csv", "w", encoding="utf-8") as f:
         f.write("t_s,x,y,up\n")  # the autopilot's estimate, mission frame, t from lpmav's start
         f.writelines(f"{t - fl.t0:.3f},{x:.3f},{y:.3f},{up:.3f}\n" for t, x, y, up in fl.track)
+    fl.truth = [(t, e - ox, n - oy) for t, n, e in obs.truth_local() if fl.t0 <= t <= fl.t1]
+    if fl.truth:
+        with open(d / f"{name}.truth.csv", "w", encoding="utf-8") as f:
+            f.write("t_s,x,y\n")  # SIH's ground truth, mission frame, t from lpmav's start
+            f.writelines(f"{t - fl.t0:.3f},{x:.3f},{y:.3f}\n" for t, x, y in fl.truth)
     fl.beats = [b for b in obs.beats if fl.t0 <= b[0] <= fl.t1]
     with open(d / f"{name}.heartbeats.csv", "w", encoding="utf-8") as f:
         f.write("t_s,mode,armed\n")

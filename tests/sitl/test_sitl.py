@@ -78,7 +78,7 @@ MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_TAKEOFF = 176, 400, 22
 #: As the README says to fly PX4 SIH, whose own position hold wanders 0.2-0.5 m.
 #: Both with the lag compensation for their measured velocity response (README, "Known limits":
 #: ArduCopter tau 0.73-0.77 s, PX4 SIH 1.1-1.5 s).
-PX4_FLY = ("--goal-tolerance", "0.2", "--response-time", "1.2")
+PX4_FLY = ("--response-time", "1.2")
 AP_FLY = ("--response-time", "0.7")
 #: The flights through the lossy relay: judged on the free space, the band recorded (README).
 FAULTED = ("ap-relay", "px4-relay")
