@@ -150,9 +150,9 @@ def main(argv: list[str] | None = None) -> int:
             if ref is None:
                 ref = (lat, lon, alt)
             if not origin_sent:
-                conn.mav.set_gps_global_origin_send(target[0], int(round(ref[0] * 1e7)),
-                                                    int(round(ref[1] * 1e7)),
-                                                    int(round(ref[2] * 1e3)))
+                conn.mav.set_gps_global_origin_send(target[0], round(ref[0] * 1e7),
+                                                    round(ref[1] * 1e7),
+                                                    round(ref[2] * 1e3))
                 origin_sent = True
             n, e, d = ned_of(lat, lon, alt, ref)
             n, e, d = (v + rng.gauss(0.0, a.noise) for v in (n, e, d))

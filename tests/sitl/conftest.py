@@ -549,11 +549,15 @@ def arrival(fl: Flight, goal: tuple[float, float]) -> dict[str, float]:
             break
         after.append(math.hypot(x - goal[0], y - goal[1]))
     assert after, f"{fl.name}: no position samples after goal reached"
+    t_end = next((t for t, _, _, up in fl.track if t >= t_goal and up < 0.5 * top), fl.t1)
+    truth = sorted(math.hypot(x - goal[0], y - goal[1]) for t, x, y in fl.truth
+                   if t_goal <= t <= t_end)  # PX4 SIH's ground truth, the same stretch
     after.sort()
     first_1m = next((t for t, x, y, _ in airborne(fl)
                      if math.hypot(x - goal[0], y - goal[1]) < 1.0), None)
     assert first_1m is not None, fl.describe()
     return {"held_m": after[len(after) // 2], "held_max_m": after[-1],
+            "held_truth_m": truth[len(truth) // 2] if truth else math.nan,
             "before_m": before[len(before) // 2],
             "within_1m_to_goal_s": t_goal - first_1m, "goal_s": t_goal - fl.t0,
             "flight_s": fl.t1 - fl.t0}

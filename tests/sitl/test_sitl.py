@@ -8,6 +8,10 @@ own second link (conftest.py). Five flights in four concurrent chains (one SITL 
   latency 40-60 ms, as a camera component 42:100);
 - ``ap-signing``: ArduPilot with a MAVLink 2 signing key (SETUP_SIGNING on SERIAL0), lpmav signed
   on SERIAL1 while an attacker on SERIAL2 sends unsigned and wrongly signed mode changes;
+PX4 SIH flies on an indoor position source (``tools/mocap_sender.py``, conftest ``PX4_POSITION``),
+as a vehicle flying on landmark fixes would, not on SIH's simulated GPS; its ground truth is
+recorded beside the estimate.
+
 - ``px4-relay``: PX4, ``--fixes pose``, lpmav's own order (stream, OFFBOARD, then arm), through
   the relay with 20 % loss + 50-60 ms and one 0.6 s cut (COM_OF_LOSS_T is 1 s);
 - ``px4-camera-noarm``: PX4, the other order (the pilot arms first, then switches to OFFBOARD
@@ -29,6 +33,7 @@ import yaml
 
 from .conftest import (
     DEFORMED,
+    PX4_POSITION,
     REPO,
     ROOM,
     Flight,
@@ -53,11 +58,9 @@ START = (3.0, 6.0)  # mission frame; the pillar (6.5-7.5, 4.5-7.5) lies between 
 _mission = yaml.safe_load(ROOM.read_text(encoding="utf-8"))
 GOAL = tuple(_mission["objective"]["goal"])
 CLEARANCE = float(_mission["vehicle"]["clearance"])
-#: Held within this of the goal at the end of the flight, by the autopilot's report. ArduPilot:
-#: issue 15's 0.1 m (measured 0.01-0.02 m). PX4 SIH: issue 15 asks 0.2 m, NOT MET: its position
-#: hold and estimate wander while it holds and lands (measured 0.10-0.38 m at the end of the
-#: flight, 0.09-0.22 m over the 1 s before "goal reached"); 0.5 m guards against a regression.
-ARRIVAL_M = {"ardupilot": 0.1, "px4": 0.5}
+#: Held within this of the goal at the end of the flight, by the autopilot's report: issue 15's
+#: 0.1 m (ArduPilot) and 0.2 m (PX4 SIH, whose own position hold wanders about 0.1 m).
+ARRIVAL_M = {"ardupilot": 0.1, "px4": 0.2}
 #: ... and "goal reached" at most this long after first coming within 1 m (PX4's target; ArduPilot
 #: is held to it too).
 ARRIVAL_S = 20.0
@@ -75,7 +78,6 @@ PY = sys.executable
 CMD = {"guided_ap": (1.0, 4.0), "althold_ap": (1.0, 2.0), "land_ap": (1.0, 9.0),
        "offboard_px4": (1.0, 6.0), "land_px4": (1.0, 4.0, 6.0)}
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM, MAV_CMD_TAKEOFF = 176, 400, 22
-#: As the README says to fly PX4 SIH, whose own position hold wanders 0.2-0.5 m.
 #: Both with the lag compensation for their measured velocity response (README, "Known limits":
 #: ArduCopter tau 0.73-0.77 s, PX4 SIH 1.1-1.5 s).
 PX4_FLY = ("--response-time", "1.2")
@@ -329,17 +331,37 @@ def root(sitl_session: tuple[Procs, Path, Path]) -> Path:
 
 # --- the tests ------------------------------------------------------------------------------
 
-#: PX4 SIH flights are flown and judged, but not yet held to the issue's bar: in about one run
-#: in three a PX4 flight stalls near the goal (the watchdog aborts), holds 0.2-0.4 m off it, or
-#: enters the clearance band at the pillar while its position estimate slides (issue 15 stays
-#: open). Their checks run and report (xfail / xpass); ArduPilot's are strict.
-PX4_OPEN = pytest.mark.xfail(strict=False, reason="issue 15 open: PX4 SIH flights are not yet "
-                             "reliable (stall near the goal, band entries while its estimate "
-                             "slides); measured figures in figures.txt")
+#: PX4 SIH on its simulated GPS (LPMAV_SITL_PX4_POSITION=gps, flown for the record): its estimate
+#: slides 0.2-0.5 m against the truth and its hold with it, so its checks report (xfail / xpass)
+#: rather than fail. On the mocap (the default) they are strict, as ArduPilot's.
+PX4_GPS = pytest.mark.xfail(strict=False, reason="PX4 SIH on GPS: its position estimate slides "
+                            "0.2-0.5 m against the truth (README); measured in figures.txt")
 
 
 def _flights(names: list[str]) -> list[Any]:
-    return [pytest.param(n, marks=PX4_OPEN) if FLAVOR[n] == "px4" else n for n in names]
+    return [pytest.param(n, marks=PX4_GPS) if FLAVOR[n] == "px4" and PX4_POSITION == "gps"
+            else n for n in names]
+
+
+def _truth_figures(fl: Flight, clear: Any) -> str:
+    """PX4 SIH's ground truth beside the estimate: the truth's min clearance while airborne and
+    the estimate's distance from it (median, max); "" without a ground truth."""
+    import bisect
+
+    up = airborne(fl)
+    if not fl.truth or not up:
+        return ""
+    times = [t for t, _, _ in fl.truth]
+    errs = []
+    for t, x, y, _ in up:
+        i = min(bisect.bisect_left(times, t), len(fl.truth) - 1)
+        errs.append(math.hypot(x - fl.truth[i][1], y - fl.truth[i][2]))
+    errs.sort()
+    lo, hi = up[0][0], up[-1][0]
+    tc = min(clear(x, y) for t, x, y in fl.truth if lo <= t <= hi)
+    fl.notes["truth_min_clearance_m"] = tc
+    return (f"; ground truth: min clearance {tc:.2f} m, estimate off it by median "
+            f"{errs[len(errs) // 2]:.3f} m, max {errs[-1]:.3f} m")
 
 
 @pytest.mark.parametrize("name", _flights(list(FLAVOR)))
@@ -358,8 +380,10 @@ def test_flight_reaches_goal_inside_the_free_space(flights: Flights, root: Path,
     for line in fl.out.splitlines():
         if line.startswith(("monitor:", "watchdog:")) or "no progress" in line:
             record(root, f"{name}: lpmav said: {line}")
+    truth = _truth_figures(fl, clear)
     record(root, f"{name}: exit {fl.rc}, {fl.t1 - fl.t0:.0f} s, min clearance {min_clear:.2f} m "
-           f"at ({worst[1]:.2f}, {worst[2]:.2f}), setpoint rate {rate} Hz, notes {fl.notes}")
+           f"at ({worst[1]:.2f}, {worst[2]:.2f}), setpoint rate {rate} Hz{truth}, "
+           f"notes {fl.notes}")
     assert fl.rc == 0, fl.describe()
     assert "goal reached" in fl.out, fl.describe()
     for bad in ("abort", "heartbeat lost"):
@@ -376,6 +400,10 @@ def test_flight_reaches_goal_inside_the_free_space(flights: Flights, root: Path,
         assert min_clear >= CLEARANCE, (
             f"{name}: {min_clear:.2f} m from a wall {where}, inside the {CLEARANCE} m band\n"
             f"{fl.describe()}")
+    if "truth_min_clearance_m" in fl.notes:  # PX4 SIH: the simulator's own account too
+        assert fl.notes["truth_min_clearance_m"] > 0.0, (
+            f"{name}: by SIH's ground truth the vehicle touched a wall "
+            f"({fl.notes['truth_min_clearance_m']:.2f} m)\n{fl.describe()}")
     modes = [m for _, m, _ in fl.beats]
     changes = [m for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
     assert "LAND" in modes, f"the autopilot never reported LAND: {changes}"
@@ -390,7 +418,9 @@ def test_arrival_precise_and_prompt(flights: Flights, root: Path, name: str) -> 
     record(root, f"{name}: held {a['held_m']:.3f} m (max {a['held_max_m']:.3f}) from the goal "
            f"at the end, {a['before_m']:.3f} m over the 1 s before goal reached, "
            f"goal reached {a['within_1m_to_goal_s']:.1f} s after first within 1 m, "
-           f"{a['goal_s']:.0f} s after lpmav started")
+           f"{a['goal_s']:.0f} s after lpmav started"
+           + (f"; ground truth held {a['held_truth_m']:.3f} m" if a["held_truth_m"] == a["held_truth_m"]
+              else ""))
     tol = ARRIVAL_M[FLAVOR[name]]
     assert a["held_m"] <= tol, f"{name}: held {a['held_m']:.3f} m from the goal (> {tol} m)"
     assert a["within_1m_to_goal_s"] <= ARRIVAL_S, (
