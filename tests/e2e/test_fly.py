@@ -237,7 +237,8 @@ def tables(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def assert_goal_reached(flight: Flight, *, landed: bool = False) -> None:
     """Exit 0 on "goal reached", and the truth agrees: no wall touched, at the goal, still, and
-    holding in the air (or, ``landed``, on the floor)."""
+    holding in the air (or, ``landed``, on the floor, after descending on the final approach's
+    position target: the autopilot's LAND began below 0.5 m)."""
     assert flight.status == 0, flight.out
     assert "done: goal reached" in flight.out
     min_clearance(flight.truth, flight.world)
@@ -246,6 +247,9 @@ def assert_goal_reached(flight: Flight, *, landed: bool = False) -> None:
     if landed:
         assert flight.lines[-1].startswith("done: goal reached; landed")
         assert flight.truth.up[-1] == 0.0 and flight.truth.mode[-1] == "LAND"
+        assert "land: descending on the position target at the goal" in flight.out, flight.out
+        k = flight.truth.mode.index("LAND")
+        assert flight.truth.up[k] < 0.5, f"LAND began at {flight.truth.up[k]:.2f} m"
     else:
         assert flight.truth.up[-1] > 1.0, "still airborne, holding"
     print(flight.summary())
