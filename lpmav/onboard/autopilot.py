@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .link import Port, guided_mode, hold_mode
+from .link import Port, Sent, guided_mode, hold_mode
 from .vehicle import Telemetry
 
 if TYPE_CHECKING:
@@ -33,6 +33,12 @@ if TYPE_CHECKING:
 TAKEOFF_ROUNDS = 3
 #: The autopilot parameter that says how long a velocity setpoint is flown without a new one.
 SETPOINT_TIMEOUT_PARAM = {"ardupilot": "GUID_TIMEOUT", "px4": "COM_OF_LOSS_T"}
+#: ``--on-goal land``: the descent on the final approach's position target at the goal (m/s),
+#: down to this height (m), where the autopilot's own landing takes over for the touchdown.
+DESCENT_M_S = 0.5
+HANDOVER_M = 0.3
+#: ... given up (and the autopilot's landing asked for) this long after it should have ended (s).
+DESCENT_SLACK_S = 5.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,11 +50,15 @@ class Outcome:
 
 
 class Aborted(Exception):
-    """Raised inside the loop to end the flight: ``status`` 1 unless the operator stopped it."""
+    """Raised inside the loop to end the flight: ``status`` 1 unless the operator stopped it.
 
-    def __init__(self, reason: str, *, status: int = 1, recover: bool = True) -> None:
+    ``recover``: hover and switch to the holding mode afterwards; ``land``: then land (True),
+    or not (False), whatever ``--on-abort`` says; None: as ``--on-abort`` says."""
+
+    def __init__(self, reason: str, *, status: int = 1, recover: bool = True,
+                 land: bool | None = None) -> None:
         super().__init__(reason)
-        self.reason, self.status, self.recover = reason, status, recover
+        self.reason, self.status, self.recover, self.land = reason, status, recover, land
 
 
 class SequenceOptions(Protocol):
@@ -86,6 +96,7 @@ class Sequences(ABC):
     say: Callable[[str], None]
     altitude_m: float
     period_s: float
+    _target: tuple[float, float] | None  # the final approach's target (east, north, mission)
     flying: bool
     airborne: bool
     airborne_t: float
@@ -107,6 +118,12 @@ class Sequences(ABC):
     @abstractmethod
     def _check_vehicle(self) -> None:
         """Raise Aborted on a failsafe (link lost, reboot, disarm, pilot takeover, landing)."""
+
+    @abstractmethod
+    def _send_target(self, p: tuple[float, float, float],
+                     v: tuple[float, float, float]) -> Sent:
+        """Send a position target (east, north, up m, mission frame) with a velocity
+        feed-forward (east, north, up m/s)."""
 
     def _check_setpoint_timeout(self, param: str) -> None:
         """Warn when a link cut could carry the vehicle through the clearance band: the autopilot
@@ -280,6 +297,7 @@ class Sequences(ABC):
         assert self.tm.flavor is not None
         self._event("done", reason)
         if self.o.on_goal == "land":
+            self._descend_at_goal()
             self._land()
             return Outcome(0, reason + "; landed")
         self.streaming = True  # hover until the holding mode takes over
@@ -299,6 +317,35 @@ class Sequences(ABC):
                 self._land()
         except Aborted as e:
             self._event("recovery", f"recovery incomplete: {e.reason}", "warning")
+
+    def _descend_at_goal(self) -> None:
+        """``--on-goal land`` after the final approach: descend on its position target at the goal
+        (DESCENT_M_S, down to HANDOVER_M), so that the autopilot's own landing starts where the
+        vehicle is held, not where it happened to be heading: PX4's LAND re-plans from the
+        vehicle's position and velocity when it starts and wandered 0.2-0.3 m on SIH while
+        descending from 1.5 m; ArduPilot's LAND holds within 0.05 m. The target stays fixed in
+        the autopilot's frame for these few seconds. Without an approach target (``--no-approach``,
+        a patrol), nothing: the autopilot lands where it is."""
+        if self._target is None or self.tm.altitude_m is None:
+            return
+        east, north = self._target
+        start, top = self.clock(), self.tm.altitude_m
+        if top <= HANDOVER_M:
+            return
+        self._event("land", f"descending on the position target at the goal to {HANDOVER_M:g} m")
+        self.streaming = False  # every setpoint below is the target's
+        deadline = start + (top - HANDOVER_M) / DESCENT_M_S + DESCENT_SLACK_S
+        while (self.tm.altitude_m or 0.0) > HANDOVER_M + 0.05:
+            now = self.clock()
+            if now > deadline:
+                self._event("land", f"still at {self.tm.altitude_m:.2f} m after the descent: "
+                            "landing from there", "warning")
+                return
+            self._check_vehicle()
+            height = max(HANDOVER_M, top - DESCENT_M_S * (now - start))
+            self._send_target((east, north, height),
+                              (0.0, 0.0, -DESCENT_M_S if height > HANDOVER_M else 0.0))
+            self._pump(self.period_s)
 
     def _land(self) -> None:
         self.airborne = False  # landing is now expected
