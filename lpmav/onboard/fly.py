@@ -105,6 +105,8 @@ PHASE_GAIN = 0.3
 FIX_WAIT_S = 0.0015
 #: The final approach's position target is smoothed over this time constant (s): fix noise.
 TARGET_SMOOTHING_S = 0.3
+#: "Goal reached" allows this many times --goal-speed while the approach holds at the goal.
+HOLD_SPEED_FACTOR = 2.0
 #: Loop timing is summarised, and recorded as a ``loop`` event, per window of this many seconds.
 LOOP_WINDOW_S = 10.0
 #: Requests of the setpoint-timeout parameter at connect (0.5 s apart) over a lossy link.
@@ -684,9 +686,12 @@ class _GoalWatch:
     estimate reads up to 0.8 m/s while its position estimate holds within 0.1 m, and a vehicle
     that does move shows it in its fixes. While the final approach holds a position target at
     the goal (``holding``) the vehicle wanders round it with the autopilot's position hold, so
-    the mean distance (not only the mean fix) must lie within the tolerance. The speed allowed
-    is the same: a vehicle declared there while still passing over the goal at 0.2-0.3 m/s (as
-    PX4 SIH on its GPS estimate wanders) overshoots by as much when it lands or holds.
+    the mean distance of the window's quarters (not only the mean fix) must lie within the
+    tolerance, and the speed allowed is ``HOLD_SPEED_FACTOR`` times larger: a vehicle whose
+    position estimate slides (PX4 on GPS; the mock's ``px4sih`` preset) is held by its autopilot
+    at a target that the fixes keep moving, and at the plain speed it never arrived (the watchdog
+    aborted the preset's flight after 40 s in the goal cell). The quarters keep a vehicle that
+    swings across the goal from being taken for one held at it.
 
     >>> w = _GoalWatch(1.0, 0.1, 0.15)
     >>> [w.update(t / 10, (0.12 * (-1) ** t, 0.0)) for t in range(12)][-3:]
@@ -699,8 +704,10 @@ class _GoalWatch:
     ...     step = speed / 10
     ...     return any(w.update(t / 10, (0.6 * step - step * t, 0.0), holding=holding)
     ...                for t in range(13))
-    >>> drift(holding=True, speed=0.2), drift(holding=True, speed=0.1)
+    >>> drift(holding=False, speed=0.2), drift(holding=True, speed=0.2)
     (False, True)
+    >>> drift(holding=True, speed=0.4)
+    False
     """
 
     def __init__(self, hold_s: float, tolerance_m: float, speed_m_s: float) -> None:
@@ -734,5 +741,6 @@ class _GoalWatch:
             return False
         (t0, e0, n0), (t1, e1, n1) = _mean(pts[:half]), _mean(pts[half:])
         span, moved = t1 - t0, math.hypot(e1 - e0, n1 - n0)
-        return span > 0 and moved / span < self.speed_m_s
+        limit = self.speed_m_s * (HOLD_SPEED_FACTOR if holding else 1.0)
+        return span > 0 and moved / span < limit
 
