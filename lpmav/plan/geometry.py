@@ -474,7 +474,7 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
             elif len(run) == 2 and run[0] in fixed and run[1] in fixed:
                 pieces = [[run[0], run[1], m, a], [run[1], b, m]]  # a throat's end stays whole
             else:
-                pieces = _halves(cell)
+                pieces = _halves(cell, fixed)
             for q in pieces:
                 quads[(q[-1], q[-2])] = q
             pts.add(m)
@@ -579,13 +579,21 @@ def _mid(p: Point, q: Point) -> Point:
     return ((p[0] + q[0]) / 2, (p[1] + q[1]) / 2)
 
 
-def _halves(quad: list[Point]) -> list[list[Point]]:
+def _halves(quad: list[Point], fixed: dict[Point, Point] | None = None) -> list[list[Point]]:
     """A layer cell [v, ..., w, b, a] (wall run v-...-w, inner edge b-a) cut in two across the
     middle: from the middle of its inner edge to the middle of the run's middle edge (a chord
-    of a convex cell leaves two convex pieces; a straight wall vertex, see ``_absorbed``)."""
+    of a convex cell leaves two convex pieces; a straight wall vertex, see ``_absorbed``).
+    An edge between two ``fixed`` points (a throat's taper, joined to the wall cell at its jamb
+    corner) is not cut: its middle would be a vertex on the throat's side that the throat does
+    not have (the throat then has no neighbour there, a wall face in its LP)."""
     run, b, a = quad[:-2], quad[-2], quad[-1]
     m = _mid(a, b)
     k = (len(run) - 2) // 2  # the middle edge, cut at its middle: a straight wall vertex
+    if fixed:
+        free_edges = [j for j in range(len(run) - 1)
+                      if not (run[j] in fixed and run[j + 1] in fixed)]
+        if free_edges:
+            k = min(free_edges, key=lambda j: (abs(j - (len(run) - 2) / 2), j))
     f = _mid(run[k], run[k + 1])
     return [[*run[:k + 1], f, m, a], [f, *run[k + 1:], b, m]]
 
@@ -909,7 +917,12 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     # covers(free, lines), not covered_by(lines, free): only a prepared *first* argument is used
     hit = np.flatnonzero(~shapely.covers(free, lines)).tolist()
     tree = shapely.STRtree(lines)
-    left, right = tree.query(lines, predicate="intersects")
+    # layers that meet without crossing (two spurs at their floors across a gap of exactly
+    # twice the floor: a pillar 0.9 m off a wall, clearance 0.3) leave Delaunay a sliver of no
+    # width between them, and segment recovery gives up: count edges that near as a clash
+    x0, y0, x1, y1 = free.bounds
+    near = CLASH_NEAR * max(x1 - x0, y1 - y0, 1.0)
+    left, right = tree.query(lines, predicate="dwithin", distance=near)
     for a, b in zip(left.tolist(), right.tolist()):
         if a < b and not set(segs[a]) & set(segs[b]):
             hit += [a, b]
@@ -923,6 +936,8 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     return bad, shallow - bad, lopsided - bad
 
 
+#: Layer edges (of different wall vertices) nearer than this fraction of the map's extent clash.
+CLASH_NEAR = 1e-7
 #: A quad that turns too little is shrunk at its deeper spur alone when that spur is this many
 #: times deeper than the other.
 LOPSIDED = 1.25
