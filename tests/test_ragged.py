@@ -94,13 +94,14 @@ def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal(seed: 
     assert min(r.min_clearance_m for r in runs) >= mission.vehicle.clearance - 1e-6
 
 
-def _plan_and_fly(seed: int) -> None:
+def _plan_and_fly(seed: int, width: float = 16.0, height: float = 12.0,
+                  step: float = 1.0, vertices: tuple[int, int] = (100, 500)) -> None:
     """A 16 m x 12 m generated floor (no thin gaps): plan with clearance 0.3, max_speed 1 and the
     controller's defaults; every non-goal cell makes certified progress; the closed loop reaches
     the goal from a start in every cell, and no run that starts clear enters the band (the sim's
     judge fails such a run)."""
-    data = gen_ragged.ragged_floor(seed, width=16.0, height=12.0, gaps=False)
-    assert 100 <= gen_ragged.vertex_count(data) <= 500
+    data = gen_ragged.ragged_floor(seed, width=width, height=height, step=step, gaps=False)
+    assert vertices[0] <= gen_ragged.vertex_count(data) <= vertices[1]
     mission = parse(data, source="floor.yaml")
     result = plan(mission)
     for c in result.table.cells:
@@ -123,6 +124,7 @@ def _plan_and_fly(seed: int) -> None:
     runs = simulate_many(result.table, world, starts)
     assert all(r.success for r in runs), {(tuple(r.start), r.outcome) for r in runs
                                          if not r.success}
+    assert min(r.min_clearance_m for r in runs) >= 0.3 - 1e-6
 
 
 def test_generated_floor_plans_and_every_start_reaches_the_goal() -> None:
@@ -135,6 +137,22 @@ def test_generated_floor_seed_1_plans_and_every_start_reaches_the_goal() -> None
     ending at that corner), outside the cell's safe set, where lp.md promises nothing. The sim
     now starts in the cells' safe sets (``default_starts``); such points remain in the cells."""
     _plan_and_fly(1)
+
+
+@pytest.mark.parametrize("width, step, vertices", [(30.0, 2.0, (150, 200)),
+                                                  (30.0, 0.6, (450, 600)),
+                                                  (60.0, 1.0, (550, 700))])
+def test_full_floors_with_pillars_by_the_corridor_plan_and_fly(
+        width: float, step: float, vertices: tuple[int, int]) -> None:
+    """Seed 2's floors: every passage at least 0.85 m (>= 2 x 0.3 + 0.1), so they must plan.
+    The 30 m floor with 2 m runs exited 3 on the wall cells beside a door (no exit rate works,
+    depth 0.63 m): the corridor's pillars stand 0.9 m off its wall, where the pillar's layer
+    and the wall's, both at their floor (0.45 m), met without crossing; Delaunay left the sliver
+    between them no width, segment recovery gave up on the corridor and the whole map was
+    decomposed again without door throats. Such layers now clash (``CLASH_NEAR``); and
+    segment recovery no longer cuts a throat's taper where it joins the wall cell (that made a
+    vertex on the throat's side which the throat lacks: a wall face in its LP)."""
+    _plan_and_fly(2, width=width, height=18.0, step=step, vertices=vertices)
 
 
 def test_thin_gaps_are_named_in_metres() -> None:
