@@ -155,6 +155,36 @@ def test_full_floors_with_pillars_by_the_corridor_plan_and_fly(
     _plan_and_fly(2, width=width, height=18.0, step=step, vertices=vertices)
 
 
+def test_refined_floor_keeps_its_door_throats_and_plans() -> None:
+    """Seed 2, 60 m, 0.5 m runs (1,271 vertices) is refined to cells <= 1.52 m; door throats
+    were refused where the doorway (0.85 m) is wider than half the cell size, the refined map
+    had none, and the wall cells beside the jambs (a taper-less corner, a ragged wall face)
+    made no progress (S_l = -0.0046, and one with no exit rate at all). A throat is now kept
+    while the throat cell is within the cell size and its sides within the walls' cut length.
+    Flown from every 8th cell's start (all 2,096: 78 s; measured all reached, min clearance
+    0.302 m)."""
+    from lpmav.plan.geometry import door_throats
+    from lpmav.plan.mapcheck import free_space, tolerances
+
+    data = gen_ragged.ragged_floor(2, width=60.0, step=0.5, gaps=False)
+    mission = parse(data, source="floor.yaml")
+    free = free_space(mission.boundary, mission.obstacles)
+    tol = tolerances(mission.boundary).length
+    whole = door_throats(free, math.inf, mission.objective.point, tol, 0.3)[0]
+    refined = door_throats(free, 1.5 / 2, mission.objective.point, tol, 0.3)[0]
+    assert len(whole) >= 10 and len(refined) == len(whole)
+    result = plan(mission)
+    for c in result.table.cells:
+        if c.exit.__class__.__name__ == "FaceExit":
+            assert c.S_l <= -0.01 * 1.0
+    world = nominal_world(result.table)
+    starts = default_starts(world, 0.3, count=1, seed=2)[::8]
+    runs = simulate_many(result.table, world, starts)
+    assert all(r.success for r in runs), {(tuple(r.start), r.outcome) for r in runs
+                                         if not r.success}
+    assert min(r.min_clearance_m for r in runs) >= 0.3 - 1e-6
+
+
 def test_thin_gaps_are_named_in_metres() -> None:
     """A floor with a crack 0.1 m wide and a cabinet 0.15 m off a wall (thin gaps below the
     clearance) fails with exit status 3, and the error says where, in metres: not only cell
