@@ -71,17 +71,16 @@ def test_layer_along_a_ragged_wall_keeps_its_depth(seed: int) -> None:
             assert depth >= LAYER_FLOOR * clearance * 0.95, (cell, depth)
 
 
-@pytest.mark.parametrize("seed", [
-    1, 2, 3, 4, 5, 7, 8,
-    pytest.param(6, marks=pytest.mark.xfail(strict=True, reason=(
-        "a cell 0.29 m deep between two reflex vertices beside the south-east corner holds no "
-        "point clear of the band (the corner's absorption tilts its neighbour's spur): its "
-        "start is in the band, 0.252 m from the wall")))])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5, 6, 7, 8])
 def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal(seed: int) -> None:
     """The room's corners (a ragged wall's 0.3 m edges turning 10-30 degrees beside a room
     corner) made layer cells 0.14 m deep (their spurs met), infeasible with clearance 0.3 (at
     most 0.18-0.23 m): 7 of these 8 seeds failed to plan. The short edges' vertices now lose
-    their spurs to the corner's cell (``geometry._absorbed``)."""
+    their spurs to the corner's cell (``geometry._absorbed``). Seed 6's last edge before the
+    south-east corner turns away (a reflex vertex): along the bisector of its chord to the next
+    kept vertex, that vertex's spur leaned 45 degrees over the cell beside it, 0.29 m deep, no
+    point of it clear of the band (a start 0.252 m from the wall); it now keeps its own
+    bisector, turned only as far as the chord's quad needs (``geometry._own_spur``)."""
     mission = parse(_ragged_room(seed), source="room.yaml")
     result = plan(mission)
     for c in result.table.cells:

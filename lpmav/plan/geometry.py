@@ -411,7 +411,20 @@ def _layered_mesh(free: ShPolygon, limit: float | None, goal: Point | None, tol:
     rings = _wall_rings(free, step, goal, tol)
     absorbed = _absorbed(rings, ABSORB_DEPTH * clearance, fixed, goal) if deep else set()
     spurred = [[v for v in ring if v not in absorbed] for ring in rings]
-    offsets = _layer(free, spurred, limit, goal, clearance, fixed, deep=deep)
+    # a reflex vertex beside an absorbed one keeps its own bisector: along the chord's (to the
+    # next kept vertex, past a room's corner) its spur leans over the cell on its other side
+    # (a ragged wall's last 0.2 m edge before a corner: that cell 0.29 m deep, no point of it
+    # clear of the band)
+    own: dict[Point, tuple[Point, Point]] = {}
+    for ring in rings:
+        n = len(ring)
+        for k, v in enumerate(ring):
+            u, w = ring[k - 1], ring[(k + 1) % n]
+            corner = [x for j, x in ((k - 1, u), (k + 1, w)) if x in absorbed
+                      and _signed_turn(ring[j - 1], x, ring[(j + 1) % n]) >= OWN_CORNER]
+            if v not in absorbed and v not in fixed and corner and _signed_turn(u, v, w) < 0:
+                own[v] = (u, w)
+    offsets = _layer(free, spurred, limit, goal, clearance, fixed, deep=deep, own=own)
     # inner (offset) edge -> its cell: the wall run between two spurs, then the inner edge
     quads: dict[tuple[Point, Point], list[Point]] = {}
     links: dict[Point, Point] = {}  # inner edges without a quad
@@ -660,12 +673,14 @@ def _wall_rings(free: ShPolygon, step: float, goal: Point | None,
 
 def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
            goal: Point | None, clearance: float,
-           fixed: dict[Point, Point] | None = None, *, deep: bool = True) -> list[list[Point]]:
+           fixed: dict[Point, Point] | None = None, *, deep: bool = True,
+           own: dict[Point, tuple[Point, Point]] | None = None) -> list[list[Point]]:
     """Offset point of every wall vertex: along its bisector, at a depth that keeps the layer
     quads convex, clear of each other, of the goal and of the walls opposite; where there is
     room, at least three clearances deep (a thinner quad would lie in the clearance band), and
     (``deep``) never thinner than LAYER_FLOOR clearances where the free width allows. A vertex
-    in ``fixed`` has that offset point, whatever its neighbours do."""
+    in ``fixed`` has that offset point, whatever its neighbours do; one in ``own`` has the
+    bisector of those two wall neighbours instead of its neighbours in ``rings``."""
     fixed = fixed or {}
     cap = max(limit / 3, 3 * clearance) if limit is not None else math.inf
     goal_room = free.boundary.distance(shapely.Point(goal)) if goal is not None else math.inf
@@ -679,6 +694,8 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         for k in range(n):
             u, v, w = ring[k - 1], ring[k], ring[(k + 1) % n]
             m, half = _bisector(u, v, w)
+            if own and v in own:
+                m, half = _own_spur(u, v, w, own[v], m, half)
             reach = caster.reach(v, m, beyond=2.5 * cap)
             d_ring.append((m, 1.0 / max(math.sin(half), 0.5)))
             length = min(cap, reach / 2.5) * (1 + 0.02 * _jitter(v))
@@ -739,6 +756,35 @@ def _layer(free: ShPolygon, rings: list[list[Point]], limit: float | None,
         for key in set(stuck) - bad:
             del stuck[key]
     return offsets
+
+
+#: A reflex vertex keeps its own spur (``_own_spur``) beside an absorbed vertex turning at
+#: least this much (a room's corner), not beside a ragged wall's small turns.
+OWN_CORNER = math.radians(60.0)
+#: ... where its chord's bisector leans more than this off its own (measured: 50 degrees in the
+#: ragged room's seed 6; at most 35 on seed 2's 60 m floor, whose cells the own spurs made
+#: worse there: 0.21-0.30 m feasible clearance beside corners).
+OWN_LEAN = math.radians(45.0)
+
+
+def _own_spur(u: Point, v: Point, w: Point, local: tuple[Point, Point], m: Point,
+              half: float) -> tuple[Point, float]:
+    """The spur direction at v, a reflex vertex whose kept neighbours are u and w (an absorbed
+    vertex between), where the bisector of u-v-w leans more than OWN_LEAN off its own: its own
+    bisector (of its wall neighbours ``local``), turned toward the
+    bisector of u-v-w (``m``, ``half``) just enough that the quads on the chords v-w and u-v
+    turn at least QUAD_TURN at v; that bisector where they cannot."""
+    least = 2 * math.asin(QUAD_TURN)
+    a_w = math.atan2(w[1] - v[1], w[0] - v[0])
+    span = (math.atan2(u[1] - v[1], u[0] - v[0]) - a_w) % (2 * math.pi)
+    if span <= 2 * least or span >= math.pi:
+        return m, half
+    m_own, _ = _bisector(local[0], v, local[1])
+    if m[0] * m_own[0] + m[1] * m_own[1] >= math.cos(OWN_LEAN):
+        return m, half
+    phi = math.remainder(math.atan2(m_own[1], m_own[0]) - a_w, 2 * math.pi)
+    phi = min(max(phi, least), span - least)
+    return (math.cos(a_w + phi), math.sin(a_w + phi)), min(phi, span - phi)
 
 
 #: Spurs from neighbouring convex wall vertices that would meet nearer the wall than this many
