@@ -297,7 +297,7 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
             quad = [p, q, r, t]  # p->q and r->t face each other: counter-clockwise
             if (len({p, q, r, t}) < 4 or (q, r) in wall_edges or (t, p) in wall_edges
                     or min(_turn(quad[k - 1], quad[k], quad[(k + 1) % 4]) for k in range(4))
-                    <= 0.05):
+                    <= 0.05 or max(math.dist(q, r), math.dist(t, p)) > step):
                 continue
             poly = ShPolygon(quad)
             if not poly.is_valid or not free.covers(poly.buffer(-100 * tol)):
@@ -307,14 +307,6 @@ def door_throats(free: ShPolygon, step: float, goal: Point | None, tol: float,
             if across < 2 * clearance + THROAT_END:
                 continue  # narrower than its barriers allow: a narrow place, not a throat
             ext = _continued(quad, TAPER * clearance, clearance)
-            # the throat is one cell within the cell size, and its sides (the pieces' walls
-            # beside it) are not cut by the walls' cutting into pieces of at most ``step``; the
-            # doorway itself may be wider than ``step`` (it was refused: a refined map, cells
-            # <= 1.5 m, lost its 0.85 m doors' throats and left wall cells beside the jambs
-            # without progress)
-            if (diameter(ext) > 2 * step
-                    or max(math.dist(a, b) for a, b in zip(ext, ext[1:] + ext[:1])) > step):
-                continue
             deep = _continued(quad, LAYER_FLOOR * clearance, clearance)  # and the tips
             ext_poly = ShPolygon(deep)
             if not ext_poly.is_valid or not free.covers(ext_poly.buffer(-100 * tol)) or (
