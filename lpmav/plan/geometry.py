@@ -968,9 +968,15 @@ def _layer_clashes(rings: list[list[Point]], offsets: list[list[Point]],
     # width between them, and segment recovery gives up: count edges that near as a clash
     x0, y0, x1, y1 = free.bounds
     near = CLASH_NEAR * max(x1 - x0, y1 - y0, 1.0)
+    # (not where a throat's fixed spur ends on such an edge: the throat's cells are made for
+    # it, and shrinking the other layer there thinned a pillar's cell to no progress)
+    pinned = set(fixed) | set(fixed.values())
+    left, right = tree.query(lines, predicate="intersects")
+    crossing = set(zip(left.tolist(), right.tolist()))
     left, right = tree.query(lines, predicate="dwithin", distance=near)
     for a, b in zip(left.tolist(), right.tolist()):
-        if a < b and not set(segs[a]) & set(segs[b]):
+        if a < b and not set(segs[a]) & set(segs[b]) and (
+                (a, b) in crossing or not (set(segs[a]) | set(segs[b])) & pinned):
             hit += [a, b]
     # a spur that clashes is shortened alone: the offset edges at its end move with it, and
     # shortening their other ends too would thin a whole run of quads beside one crossing
