@@ -71,17 +71,16 @@ def test_layer_along_a_ragged_wall_keeps_its_depth(seed: int) -> None:
             assert depth >= LAYER_FLOOR * clearance * 0.95, (cell, depth)
 
 
-@pytest.mark.parametrize("seed", [
-    1, 2, 3, 4, 5, 7, 8,
-    pytest.param(6, marks=pytest.mark.xfail(strict=True, reason=(
-        "a cell 0.29 m deep between two reflex vertices beside the south-east corner holds no "
-        "point clear of the band (the corner's absorption tilts its neighbour's spur): its "
-        "start is in the band, 0.252 m from the wall")))])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5, 6, 7, 8])
 def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal(seed: int) -> None:
     """The room's corners (a ragged wall's 0.3 m edges turning 10-30 degrees beside a room
     corner) made layer cells 0.14 m deep (their spurs met), infeasible with clearance 0.3 (at
     most 0.18-0.23 m): 7 of these 8 seeds failed to plan. The short edges' vertices now lose
-    their spurs to the corner's cell (``geometry._absorbed``)."""
+    their spurs to the corner's cell (``geometry._absorbed``). Seed 6's last edge before the
+    south-east corner turns away (a reflex vertex): along the bisector of its chord to the next
+    kept vertex, that vertex's spur leaned 45 degrees over the cell beside it, 0.29 m deep, no
+    point of it clear of the band (a start 0.252 m from the wall); it now keeps its own
+    bisector, turned only as far as the chord's quad needs (``geometry._own_spur``)."""
     mission = parse(_ragged_room(seed), source="room.yaml")
     result = plan(mission)
     for c in result.table.cells:
@@ -94,13 +93,14 @@ def test_ragged_room_plans_with_defaults_and_every_start_reaches_the_goal(seed: 
     assert min(r.min_clearance_m for r in runs) >= mission.vehicle.clearance - 1e-6
 
 
-def _plan_and_fly(seed: int) -> None:
+def _plan_and_fly(seed: int, width: float = 16.0, height: float = 12.0,
+                  step: float = 1.0, vertices: tuple[int, int] = (100, 500)) -> None:
     """A 16 m x 12 m generated floor (no thin gaps): plan with clearance 0.3, max_speed 1 and the
     controller's defaults; every non-goal cell makes certified progress; the closed loop reaches
     the goal from a start in every cell, and no run that starts clear enters the band (the sim's
     judge fails such a run)."""
-    data = gen_ragged.ragged_floor(seed, width=16.0, height=12.0, gaps=False)
-    assert 100 <= gen_ragged.vertex_count(data) <= 500
+    data = gen_ragged.ragged_floor(seed, width=width, height=height, step=step, gaps=False)
+    assert vertices[0] <= gen_ragged.vertex_count(data) <= vertices[1]
     mission = parse(data, source="floor.yaml")
     result = plan(mission)
     for c in result.table.cells:
@@ -123,6 +123,7 @@ def _plan_and_fly(seed: int) -> None:
     runs = simulate_many(result.table, world, starts)
     assert all(r.success for r in runs), {(tuple(r.start), r.outcome) for r in runs
                                          if not r.success}
+    assert min(r.min_clearance_m for r in runs) >= 0.3 - 1e-6
 
 
 def test_generated_floor_plans_and_every_start_reaches_the_goal() -> None:
@@ -135,6 +136,54 @@ def test_generated_floor_seed_1_plans_and_every_start_reaches_the_goal() -> None
     ending at that corner), outside the cell's safe set, where lp.md promises nothing. The sim
     now starts in the cells' safe sets (``default_starts``); such points remain in the cells."""
     _plan_and_fly(1)
+
+
+@pytest.mark.parametrize("width, step, vertices", [(30.0, 2.0, (150, 200)),
+                                                  (30.0, 0.6, (450, 600)),
+                                                  (60.0, 1.0, (550, 700))])
+def test_full_floors_with_pillars_by_the_corridor_plan_and_fly(
+        width: float, step: float, vertices: tuple[int, int]) -> None:
+    """Seed 2's floors: every passage at least 0.85 m (>= 2 x 0.3 + 0.1), so they must plan.
+    The 30 m floor with 2 m runs exited 3 on the wall cells beside a door (no exit rate works,
+    depth 0.63 m): the corridor's pillars stand 0.9 m off its wall, where the pillar's layer
+    and the wall's, both at their floor (0.45 m), met without crossing; Delaunay left the sliver
+    between them no width, segment recovery gave up on the corridor and the whole map was
+    decomposed again without door throats. Such layers now clash (``CLASH_NEAR``); and
+    segment recovery no longer cuts a throat's taper where it joins the wall cell (that made a
+    vertex on the throat's side which the throat lacks: a wall face in its LP)."""
+    _plan_and_fly(2, width=width, height=18.0, step=step, vertices=vertices)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "refined to cells <= 1.52 m, door throats are refused where the doorway (0.85 m) is wider "
+    "than half the cell size: the refined map has none, and two wall cells beside jambs fail "
+    "(S_l = -0.0046; no exit rate at all). Keeping throats at refined sizes (throat cell within "
+    "the cell size) plans this floor (2,096 cells, all starts reached, min clearance 0.302 m) "
+    "but made 67 of 1,318 starts time out on seed 4, 30 m: they chatter at a throat end's tip "
+    "between the wall cell beside the jamb and the cell it exits into"))
+def test_refined_floor_keeps_its_door_throats_and_plans() -> None:
+    """Seed 2, 60 m, 0.5 m runs (1,271 vertices), refined to cells <= 1.52 m, keeps its door
+    throats and plans; flown from every 8th cell's start (all 2,096 take 78 s)."""
+    from lpmav.plan.geometry import door_throats
+    from lpmav.plan.mapcheck import free_space, tolerances
+
+    data = gen_ragged.ragged_floor(2, width=60.0, step=0.5, gaps=False)
+    mission = parse(data, source="floor.yaml")
+    free = free_space(mission.boundary, mission.obstacles)
+    tol = tolerances(mission.boundary).length
+    whole = door_throats(free, math.inf, mission.objective.point, tol, 0.3)[0]
+    refined = door_throats(free, 1.5 / 2, mission.objective.point, tol, 0.3)[0]
+    assert len(whole) >= 10 and len(refined) == len(whole)
+    result = plan(mission)
+    for c in result.table.cells:
+        if c.exit.__class__.__name__ == "FaceExit":
+            assert c.S_l <= -0.01 * 1.0
+    world = nominal_world(result.table)
+    starts = default_starts(world, 0.3, count=1, seed=2)[::8]
+    runs = simulate_many(result.table, world, starts)
+    assert all(r.success for r in runs), {(tuple(r.start), r.outcome) for r in runs
+                                         if not r.success}
+    assert min(r.min_clearance_m for r in runs) >= 0.3 - 1e-6
 
 
 def test_thin_gaps_are_named_in_metres() -> None:
