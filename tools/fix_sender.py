@@ -36,6 +36,7 @@ from lpmav import gains as gains_mod
 from lpmav.onboard.frames import Origin, local_enu_to_mission, mission_to_local_enu, parse_origin
 from sitl_mock.fixes import MAX_TARGET_NUM, Fix, landing_target
 from sitl_mock.world import load_world
+from sitl_mock.argtypes import ms_range
 
 POSITION_INTERVAL_US = 50_000  # LOCAL_POSITION_NED at 20 Hz
 LOCAL_POSITION_NED = 32
@@ -46,15 +47,6 @@ def _origin(text: str) -> Origin:
         return parse_origin(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
-
-
-def _range_ms(text: str) -> tuple[float, float]:
-    lo, _, hi = text.partition("-")
-    try:
-        a, b = float(lo), float(hi or lo)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO-HI milliseconds, got {text!r}") from None
-    return a / 1000.0, b / 1000.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="the real landmark positions (default: the gain table's map)")
     p.add_argument("--origin", type=_origin, default=Origin(), metavar="E,N[,YAW_DEG]")
     p.add_argument("--noise", type=float, default=0.02, metavar="M")
-    p.add_argument("--latency-ms", type=_range_ms, default=(0.04, 0.06), metavar="LO-HI")
+    p.add_argument("--latency-ms", type=ms_range, default=(0.04, 0.06), metavar="LO-HI")
     p.add_argument("--rate", type=float, default=20.0, metavar="HZ")
     p.add_argument("--range", type=float, default=8.0, metavar="M")
     p.add_argument("--min-alt", type=float, default=0.3, metavar="M")

@@ -26,6 +26,8 @@ import sys
 import time
 from types import FrameType
 
+from sitl_mock.argtypes import ms_range
+
 
 def _addr(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
@@ -33,17 +35,6 @@ def _addr(text: str) -> tuple[str, int]:
         return host or "127.0.0.1", int(port)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from None
-
-
-def _delay(text: str) -> tuple[float, float]:
-    lo, _, hi = text.partition("-")
-    try:
-        a, b = float(lo), float(hi or lo)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO-HI milliseconds, got {text!r}") from None
-    if not 0 <= a <= b:
-        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI, got {text!r}")
-    return a / 1000.0, b / 1000.0
 
 
 def _probability(text: str) -> float:
@@ -133,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--also", type=_addr, action="append", default=[], metavar="HOST:PORT",
                    help="deliver the autopilot's datagrams here too (repeatable)")
     p.add_argument("--loss", type=_probability, default=0.0, help="drop probability each way")
-    p.add_argument("--delay-ms", type=_delay, default=(0.0, 0.0), metavar="LO-HI",
+    p.add_argument("--delay-ms", type=ms_range, default=(0.0, 0.0), metavar="LO-HI",
                    help="one-way delay, uniform in [LO, HI] ms (default 0)")
     p.add_argument("--cut-for", type=float, default=1.5, metavar="S",
                    help="length of the cut SIGUSR1 starts (default 1.5 s)")

@@ -34,23 +34,13 @@ from types import FrameType
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
+from sitl_mock.argtypes import ms_range
 
 HIL_STATE_QUATERNION = 115
 #: PX4's map projection radius (m).
 EARTH_RADIUS_M = 6371000.0
 #: Ask for the ground truth again when none came for this long (s).
 ASK_AGAIN_S = 2.0
-
-
-def _range_ms(text: str) -> tuple[float, float]:
-    lo, _, hi = text.partition("-")
-    try:
-        a, b = float(lo), float(hi or lo)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO-HI milliseconds, got {text!r}") from None
-    if not 0 <= a <= b:
-        raise argparse.ArgumentTypeError(f"expected 0 <= LO <= HI milliseconds, got {text!r}")
-    return a / 1000.0, b / 1000.0
 
 
 def _reference(text: str) -> tuple[float, float, float]:
@@ -86,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise", type=float, default=0.005, metavar="M")
     p.add_argument("--velocity-noise", type=float, default=None, metavar="M/S",
                    help="also send the velocity, with this noise per axis (default: pose only)")
-    p.add_argument("--latency-ms", type=_range_ms, default=(0.01, 0.02), metavar="LO-HI")
+    p.add_argument("--latency-ms", type=ms_range, default=(0.01, 0.02), metavar="LO-HI")
     p.add_argument("--reference", type=_reference, default=None, metavar="LAT,LON,ALT")
     p.add_argument("--sysid", type=int, default=42)
     p.add_argument("--compid", type=int, default=mavutil.mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY)
