@@ -347,14 +347,11 @@ PX4_HOLD_OPEN = pytest.mark.xfail(strict=False, reason="issue 15 open: PX4 throu
                                   "the goal begins (0.28-0.34 m held, 1 run in ~4)")
 
 
-def _flights(names: list[str]) -> list[Any]:
-    return [pytest.param(n, marks=PX4_GPS) if FLAVOR[n] == "px4" and PX4_POSITION == "gps"
-            else n for n in names]
-
-
-def _held_flights(names: list[str]) -> list[Any]:
-    return [pytest.param(n, marks=PX4_GPS if PX4_POSITION == "gps" else PX4_HOLD_OPEN)
-            if FLAVOR[n] == "px4" else n for n in names]
+def _flights(names: list[str], px4_open: Any = None) -> list[Any]:
+    """The flights, PX4's marked PX4_GPS on GPS, else ``px4_open`` (a check still open)."""
+    mark = PX4_GPS if PX4_POSITION == "gps" else px4_open
+    return [pytest.param(n, marks=mark) if FLAVOR[n] == "px4" and mark is not None else n
+            for n in names]
 
 
 def _truth_figures(fl: Flight, clear: Any) -> str:
@@ -432,7 +429,7 @@ def test_goal_reached_promptly(flights: Flights, name: str) -> None:
         f"{name}: goal reached {a['within_1m_to_goal_s']:.1f} s after first within 1 m")
 
 
-@pytest.mark.parametrize("name", _held_flights(list(FLAVOR)))
+@pytest.mark.parametrize("name", _flights(list(FLAVOR), PX4_HOLD_OPEN))
 def test_arrival_precise(flights: Flights, root: Path, name: str) -> None:
     """Held within ARRIVAL_M of the goal at the end, by the autopilot's report (issue 15,
     item 2): from "goal reached" until the descent is below half the altitude."""
